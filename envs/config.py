@@ -1,0 +1,168 @@
+"""Environment configuration: plain values, validated once with messages that name the field.
+
+Numbers from the paper carry their equation or section; numbers marked (ours) are our choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Tuple
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range; the message names the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    # World (SPEC 1): 20 m x 20 m walled arena as an occupancy grid.
+    arena_size: float = 20.0
+    cell_size: float = 0.1  # (ours) 0.05-0.1 m per SPEC
+    worlds_per_level: int = 32  # (ours) size of the on-device world bank per training level
+    pairs_per_world: int = 32  # (ours) start/goal pairs stored per bank world
+    clearance: float = 0.35  # (ours) free margin around start and goal beyond the body radius
+
+    # Robot (paper IV-A): TurtleBot3-like unicycle.
+    dt: float = 0.1
+    v_max: float = 1.0
+    w_max: float = 1.0
+    robot_radius: float = 0.2
+    lin_acc_max: float = 2.0  # m/s^2 (ours)
+    ang_acc_max: float = 4.0  # rad/s^2 (ours)
+
+    # LiDAR (paper IV-A: VLP16, 360 degrees, 6 m).
+    n_beams: int = 360
+    max_range: float = 6.0
+    raycast_iters: int = 32  # (ours) sphere-trace + cell-walk iterations; see envs/raycast.py
+    raycast_unroll: int = 0  # (ours) loop unroll factor; 0 = by backend (1 on CPU, 8 elsewhere)
+    n_segments: int = 32  # eq. 1, d (divisible by 4); the paper's Fig. 3 uses 32
+    segmentation: str = "direction"  # "direction" (eq. 1) or "uniform"
+
+    # Goal and episode.
+    goal_radius: float = 0.4  # SPEC: 0.35-0.45 m
+    max_steps: Tuple[int, ...] = (300, 450, 500, 600, 700, 900)  # per level, original code
+    eval_max_steps: int = 1000  # paper IV-A
+    goal_dist_scale: float = 10.0  # (ours) observation: d_t / goal_dist_scale, clipped to 3
+
+    # Reward, eq. 2-7. The paper writes +lambda4*r2; we subtract it (SPEC 1).
+    lambda1: float = 120.0  # goal
+    lambda2: float = 100.0  # collision
+    lambda3: float = 0.125  # turning, |w| > 0.5
+    lambda4: float = 0.2  # goal proximity r2 = min(d/10, 1)
+    lambda5: float = 0.5  # (ours; the original code's value is not given) obstacle proximity
+    lambda6: float = 0.2  # wandering r_p
+    lambda7: float = 0.2  # step
+    turn_threshold: float = 0.5  # eq. 3
+    wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
+    wander_stride: int = 5  # (ours) store every k-th position; 0.1 m apart at full speed otherwise
+    wander_window: int = 64  # (ours) number of stored positions
+
+    # Dynamic obstacles: moving discs that appear after a random delay.
+    n_dynamic: int = 4  # static maximum; the level decides how many are active
+    dynamic_radius: Tuple[float, float] = (0.2, 0.35)
+    dynamic_speed: Tuple[float, float] = (0.2, 0.6)
+    dynamic_appear_steps: int = 100  # appear uniformly within this many steps
+
+    # Sim-to-real realism, each drawn per episode uniformly within the range.
+    range_noise_std: Tuple[float, float] = (0.0, 0.02)  # metres
+    beam_dropout: Tuple[float, float] = (0.0, 0.02)  # probability a beam returns max range
+    obs_delay: Tuple[int, int] = (0, 1)  # steps, inclusive
+    action_delay: Tuple[int, int] = (0, 1)  # steps, inclusive
+    velocity_lag: Tuple[float, float] = (0.0, 0.1)  # first-order tracking time constant, s
+    slip: Tuple[float, float] = (0.0, 0.05)  # fraction of the commanded velocity lost
+
+    @property
+    def grid_size(self) -> int:
+        return int(round(self.arena_size / self.cell_size))
+
+    @property
+    def unroll(self) -> int:
+        if self.raycast_unroll:
+            return self.raycast_unroll
+        import jax
+
+        return 1 if jax.default_backend() == "cpu" else 8
+
+    @property
+    def n_levels(self) -> int:
+        return len(self.max_steps)
+
+    @property
+    def obs_size(self) -> int:
+        return self.n_segments + 4
+
+    @property
+    def max_obs_delay(self) -> int:
+        return int(self.obs_delay[1])
+
+    @property
+    def max_action_delay(self) -> int:
+        return int(self.action_delay[1])
+
+    def replace(self, **kw) -> "EnvConfig":
+        return validate(dataclasses.replace(self, **kw))
+
+
+def _range(cfg, name, lo=0.0, hi=math.inf):
+    a, b = getattr(cfg, name)
+    if not (lo <= a <= b <= hi):
+        raise ConfigError(f"env.{name}: expected a range lo <= hi within [{lo}, {hi}], got {(a, b)}")
+
+
+def validate(cfg: EnvConfig) -> EnvConfig:
+    """Checks every field; raises ConfigError naming the first bad one."""
+
+    def need(cond, field, msg):
+        if not cond:
+            raise ConfigError(f"env.{field}: {msg}, got {getattr(cfg, field)!r}")
+
+    need(cfg.arena_size > 2.0, "arena_size", "must exceed 2 m")
+    need(0.01 <= cfg.cell_size <= 0.5, "cell_size", "must lie in [0.01, 0.5] m")
+    need(abs(cfg.grid_size * cfg.cell_size - cfg.arena_size) < 1e-6, "cell_size",
+         "must divide arena_size")
+    need(cfg.worlds_per_level >= 1, "worlds_per_level", "must be >= 1")
+    need(cfg.pairs_per_world >= 1, "pairs_per_world", "must be >= 1")
+    need(cfg.dt > 0, "dt", "must be positive")
+    need(cfg.v_max > 0, "v_max", "must be positive")
+    need(cfg.w_max > 0, "w_max", "must be positive")
+    need(0 < cfg.robot_radius < 1.0, "robot_radius", "must lie in (0, 1) m")
+    need(cfg.lin_acc_max > 0, "lin_acc_max", "must be positive")
+    need(cfg.ang_acc_max > 0, "ang_acc_max", "must be positive")
+    need(cfg.n_beams >= 4, "n_beams", "must be >= 4")
+    need(cfg.max_range > cfg.cell_size, "max_range", "must exceed one cell")
+    need(cfg.raycast_iters >= 1, "raycast_iters", "must be >= 1")
+    need(cfg.raycast_unroll >= 0, "raycast_unroll", "must be >= 0 (0 = by backend)")
+    need(cfg.n_segments >= 8 and cfg.n_segments % 4 == 0, "n_segments",
+         "eq. 1 needs d divisible by 4 and at least 8")
+    need(cfg.segmentation in ("direction", "uniform"), "segmentation",
+         "must be 'direction' or 'uniform'")
+    need(cfg.goal_radius > 0, "goal_radius", "must be positive")
+    need(len(cfg.max_steps) == 6 and all(int(m) > 0 for m in cfg.max_steps), "max_steps",
+         "must list six positive episode lengths, one per level")
+    need(cfg.eval_max_steps > 0, "eval_max_steps", "must be positive")
+    need(cfg.goal_dist_scale > 0, "goal_dist_scale", "must be positive")
+    for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7"):
+        need(getattr(cfg, lam) >= 0, lam, "reward weights are magnitudes and must be >= 0")
+    need(cfg.wander_delta >= 0, "wander_delta", "must be >= 0")
+    need(cfg.wander_stride >= 1, "wander_stride", "must be >= 1")
+    need(cfg.wander_window >= 1, "wander_window", "must be >= 1")
+    need(0 <= cfg.n_dynamic <= cfg.pairs_per_world, "n_dynamic",
+         "must lie in [0, pairs_per_world] (discs start at distinct spawn points)")
+    need(cfg.dynamic_appear_steps >= 1, "dynamic_appear_steps", "must be >= 1")
+    _range(cfg, "dynamic_radius", 0.01, 2.0)
+    _range(cfg, "dynamic_speed", 0.0, 5.0)
+    _range(cfg, "range_noise_std", 0.0, 1.0)
+    _range(cfg, "beam_dropout", 0.0, 1.0)
+    _range(cfg, "obs_delay", 0, 50)
+    _range(cfg, "action_delay", 0, 50)
+    _range(cfg, "velocity_lag", 0.0, 10.0)
+    _range(cfg, "slip", 0.0, 0.9)
+    # Every segment must own at least one beam (the original code's bins never filled).
+    from envs.lidar import segment_layout  # local import: lidar imports this module
+
+    try:
+        segment_layout(cfg.n_beams, cfg.n_segments, cfg.segmentation)
+    except ValueError as e:
+        raise ConfigError(f"env.n_beams: {e}") from None
+    return cfg

@@ -1,0 +1,116 @@
+"""Plain NumPy reference implementations of the environment's pieces, written independently of
+the JAX code (no shared helpers) so that tests compare two derivations of the same thing.
+The classical planners also use the ray caster here."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def raycast_aw(occ, cell, origin, angles, max_range):
+    """Amanatides-Woo grid traversal, vectorised over beams: distance at which each ray enters
+    its first occupied cell (0 if it starts in one), capped at max_range."""
+    n_y, n_x = occ.shape
+    ox, oy = float(origin[0]), float(origin[1])
+    dx, dy = np.cos(angles), np.sin(angles)
+    ix = np.full(angles.shape, int(math.floor(ox / cell)))
+    iy = np.full(angles.shape, int(math.floor(oy / cell)))
+    sx, sy = np.where(dx > 0, 1, -1), np.where(dy > 0, 1, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tmx = np.where(dx != 0, ((ix + (dx > 0)) * cell - ox) / dx, np.inf)
+        tmy = np.where(dy != 0, ((iy + (dy > 0)) * cell - oy) / dy, np.inf)
+        tdx = np.where(dx != 0, cell / np.abs(dx), np.inf)
+        tdy = np.where(dy != 0, cell / np.abs(dy), np.inf)
+    t = np.zeros(angles.shape)
+    inside = (ix >= 0) & (ix < n_x) & (iy >= 0) & (iy < n_y)
+    hit = inside & occ[np.clip(iy, 0, n_y - 1), np.clip(ix, 0, n_x - 1)].astype(bool)
+    done = hit.copy()
+    while not done.all():
+        step_x = tmx < tmy
+        t = np.where(done, t, np.where(step_x, tmx, tmy))
+        ix = np.where(~done & step_x, ix + sx, ix)
+        iy = np.where(~done & ~step_x, iy + sy, iy)
+        tmx = np.where(~done & step_x, tmx + tdx, tmx)
+        tmy = np.where(~done & ~step_x, tmy + tdy, tmy)
+        out = (ix < 0) | (ix >= n_x) | (iy < 0) | (iy >= n_y)
+        occ_now = ~out & occ[np.clip(iy, 0, n_y - 1), np.clip(ix, 0, n_x - 1)].astype(bool)
+        hit = hit | (~done & occ_now)
+        done = done | occ_now | out | (t >= max_range)
+    return np.where(hit, np.minimum(t, max_range), max_range)
+
+
+def raycast_discs(origin, angles, centres, radii, max_range):
+    out = np.full(angles.shape, float(max_range))
+    for c, r in zip(np.asarray(centres, float), np.asarray(radii, float)):
+        for i, a in enumerate(angles):
+            d = np.array([math.cos(a), math.sin(a)])
+            oc = c - np.asarray(origin, float)
+            if oc @ oc < r * r:
+                out[i] = 0.0
+                continue
+            b = d @ oc
+            disc = b * b - (oc @ oc - r * r)
+            if disc >= 0 and b - math.sqrt(disc) >= 0:
+                out[i] = min(out[i], b - math.sqrt(disc))
+    return out
+
+
+def eq1_boundaries(d, mode="direction"):
+    """Segment edges counter-clockwise from the right edge of the front block (eq. 1)."""
+    if mode == "uniform":
+        w = 2 * math.pi / d
+        return [-w / 2 + k * w for k in range(d + 1)]
+    narrow = 4 * math.pi / (3 * d - 4)
+    wide = 4 * math.pi * (3 * d - 8) / (d * (3 * d - 4))
+    edges = [-(3 * d // 4) * narrow / 2]
+    for m in range(d):
+        edges.append(edges[-1] + (narrow if m < 3 * d // 4 else wide))
+    return edges
+
+
+def cluster(ranges, angles, d, mode="direction", max_range=np.inf):
+    edges = eq1_boundaries(d, mode)
+    out = np.full(d, np.inf)
+    for r, a in zip(ranges, angles):
+        u = (a - edges[0]) % (2 * math.pi)
+        for m in range(d):
+            if edges[m] - edges[0] <= u < edges[m + 1] - edges[0]:
+                out[m] = min(out[m], r)
+                break
+    return np.where(np.isinf(out), max_range, out)
+
+
+def body_distance(occ, cell, p):
+    """Exact distance from point p to the nearest occupied square (brute force)."""
+    iy, ix = np.nonzero(occ)
+    ex = np.maximum(np.maximum(ix * cell - p[0], p[0] - (ix + 1) * cell), 0.0)
+    ey = np.maximum(np.maximum(iy * cell - p[1], p[1] - (iy + 1) * cell), 0.0)
+    return float(np.sqrt(ex ** 2 + ey ** 2).min())
+
+
+def unicycle(x, y, th, v, w, v_cmd, w_cmd, cfg, lag_tau=0.0, slip=0.0):
+    dt = cfg.dt
+    gain = 1.0 - math.exp(-dt / lag_tau) if lag_tau > 1e-6 else 1.0
+    dv = min(max(gain * (v_cmd - v), -cfg.lin_acc_max * dt), cfg.lin_acc_max * dt)
+    dw = min(max(gain * (w_cmd - w), -cfg.ang_acc_max * dt), cfg.ang_acc_max * dt)
+    v = min(max(v + dv, 0.0), cfg.v_max)
+    w = min(max(w + dw, -cfg.w_max), cfg.w_max)
+    ve, we = v * (1 - slip), w * (1 - slip)
+    mid = th + 0.5 * we * dt
+    th = (th + we * dt + math.pi) % (2 * math.pi) - math.pi
+    return x + ve * dt * math.cos(mid), y + ve * dt * math.sin(mid), th, v, w
+
+
+def reward(cfg, reached, collided, w, d_goal, min_range, hist, pos):
+    if reached:
+        return cfg.lambda1
+    if collided:
+        return -cfg.lambda2
+    r1 = 1.0 if abs(w) > cfg.turn_threshold else 0.0
+    r2 = d_goal / 10.0 if d_goal < 10.0 else 1.0
+    r3 = 1.0 - min_range if min_range < 1.0 else 0.0
+    rp = sum(1 for h in hist if abs(pos[0] - h[0]) + abs(pos[1] - h[1]) < cfg.wander_delta)
+    return (-cfg.lambda3 * r1 - cfg.lambda4 * r2 - cfg.lambda5 * r3 - cfg.lambda6 * rp
+            - cfg.lambda7)

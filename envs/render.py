@@ -1,0 +1,143 @@
+"""Pictures of worlds: occupancy, robot, goal, LiDAR rays, clustered segments, a trajectory.
+
+    python -m envs.render --level 4 --out level4.png
+    python -m envs.render --test 3 --out test3.png
+    python -m envs.render --all docs/worlds        # the 12 pictures of docs/
+
+The trajectory comes from a greedy goal-seeking controller with a reactive swerve: it shows
+what the world does to a policy that ignores history (it walks into dead ends).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+
+def greedy_action(obs, cfg):
+    """Heads for the goal, turns away when the front segments are close (a myopic baseline)."""
+    d = cfg.n_segments
+    segs = obs[:d] * cfg.max_range
+    angle = obs[d + 3] * np.pi
+    front = segs[3 * d // 8: 3 * d // 8 + 2 * (3 * d // 4) // 8 + 1].min()
+    w = np.clip(2.0 * angle, -1, 1)
+    left = segs[3 * d // 8: 3 * d // 4].mean()
+    right = segs[: 3 * d // 8].mean()
+    if front < 0.8:
+        w = 1.0 if left > right else -1.0
+    v = 0.1 if front < 0.8 else min(1.0, 0.3 + 0.7 * (1 - abs(angle) / np.pi))
+    return np.array([2 * v - 1, w], np.float32)
+
+
+def rollout(env, bank, world, key, steps=400, policy=None):
+    """Trajectory (T, 2) of one episode in `world` (no auto-reset), and its last state."""
+    import jax
+
+    policy = policy or (lambda o: greedy_action(o, env.cfg))
+    st = jax.jit(lambda k: env.reset_with(bank, k, world=world))(key)
+    step = jax.jit(lambda s, a: env.step_with(bank, s, a, auto_reset=False))
+    traj = [np.asarray(st.pipeline_state.robot.pos)]
+    for _ in range(steps):
+        st = step(st, policy(np.asarray(st.obs)))
+        traj.append(np.asarray(st.pipeline_state.robot.pos))
+        if float(st.done):
+            break
+    return np.array(traj), st
+
+
+def draw(ax, env, bank, world, key, title="", traj=True):
+    import jax
+    import jax.numpy as jnp
+    from matplotlib.patches import Circle
+
+    from envs import lidar
+
+    cfg = env.cfg
+    occ = np.asarray(bank.occ[world])
+    S = cfg.arena_size
+    ax.imshow(occ, origin="lower", extent=[0, S, 0, S], cmap="Greys", vmin=0, vmax=1.3)
+    st = env.reset_with(bank, key, world=world)
+    s = st.pipeline_state
+    p, th = np.asarray(s.robot.pos), float(s.robot.theta)
+    clean, _ = env._scan(bank, s, key)
+    ranges = np.asarray(clean)
+    ang = th + lidar.beam_angles(cfg.n_beams)
+    for a, r in zip(ang[::4], ranges[::4]):
+        ax.plot([p[0], p[0] + r * np.cos(a)], [p[1], p[1] + r * np.sin(a)], color="tab:orange",
+                lw=0.3, alpha=0.6)
+    # Clustered segments: each segment's minimum drawn as an arc at that range.
+    edges = lidar.segment_edges(cfg.n_segments, cfg.segmentation) + th
+    segs = np.asarray(lidar.cluster(jnp.asarray(ranges), env._table))
+    for m, r in enumerate(segs):
+        arc = np.linspace(edges[m], edges[m + 1], 8)
+        ax.plot(p[0] + r * np.cos(arc), p[1] + r * np.sin(arc), color="tab:red", lw=0.8)
+    on = np.asarray(s.dyn_on)
+    for c, r in zip(np.asarray(s.dyn_pos)[on], np.asarray(s.dyn_rad)[on]):
+        ax.add_patch(Circle(c, r, color="tab:purple", alpha=0.6))
+    if traj:
+        path, _ = rollout(env, bank, world, key)
+        ax.plot(path[:, 0], path[:, 1], color="tab:blue", lw=1.2, label="greedy rollout")
+    g = np.asarray(s.goal)
+    ax.add_patch(Circle(p, cfg.robot_radius, color="tab:green"))
+    ax.plot([p[0], p[0] + 0.6 * np.cos(th)], [p[1], p[1] + 0.6 * np.sin(th)], color="k", lw=1.5)
+    ax.plot(*g, marker="*", color="gold", markersize=14, markeredgecolor="k")
+    ax.set_xlim(0, S), ax.set_ylim(0, S), ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+    ax.set_xticks([]), ax.set_yticks([])
+
+
+def render(which: str, index: int, out: str, seed: int = 0, cfg=None):
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from envs.config import EnvConfig
+    from envs.nav_env import NavEnv
+
+    cfg = cfg or EnvConfig()
+    key = jax.random.PRNGKey(seed)
+    if which == "test":
+        from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
+
+        bank, world, title = build_test_bank(cfg), index - 1, TEST_WORLD_NAMES[index - 1]
+    else:
+        from envs.worlds import LEVELS, generate_level, stack_bank
+
+        bank = stack_bank([generate_level(key, index - 1, cfg, 1)])
+        world, title = 0, f"Level {index}: {LEVELS[index - 1].name}"
+    env = NavEnv(cfg, bank)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    draw(ax, env, bank, world, jax.random.fold_in(key, 2), title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--level", type=int, choices=range(1, 7), help="training level 1-6")
+    g.add_argument("--test", type=int, choices=range(1, 7), help="test world 1-6")
+    g.add_argument("--all", metavar="DIR", help="write level1-6.png and test1-6.png into DIR")
+    ap.add_argument("--out", default=None, help="PNG path (default: level<N>.png / test<N>.png)")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    if a.all:
+        for kind in ("level", "test"):
+            for i in range(1, 7):
+                print(render(kind, i, os.path.join(a.all, f"{kind}{i}.png"), a.seed))
+        return 0
+    kind, i = ("level", a.level) if a.level else ("test", a.test)
+    print(render(kind, i, a.out or f"{kind}{i}.png", a.seed))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,226 @@
+"""Procedural training worlds (levels 1-6) and the on-device world bank robots index into.
+
+Each bank world stores its occupancy, a packed ray-marching field (clearance and free runs), and a
+list of start/goal pairs that lie in the largest connected component of the space the robot's
+body fits through, so every stored goal is reachable from its start. A reset draws a world of
+the requested level, one of its pairs, a heading, dynamic obstacles and sensor imperfections;
+regenerating the bank with a new key gives new layouts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Tuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs import grid
+from envs.config import EnvConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class LevelSpec:
+    """Recipe of one training level (all counts are static maxima; ours)."""
+
+    name: str
+    boxes: Tuple[int, int] = (0, 0)
+    box_half: Tuple[float, float] = (0.15, 0.5)
+    discs: Tuple[int, int] = (0, 0)
+    disc_radius: Tuple[float, float] = (0.2, 0.6)
+    walls: int = 0  # parallel walls across the arena, each with gaps
+    second_gap: float = 0.0  # probability that a wall's second gap is open
+    blocker: float = 0.0  # probability that a random obstacle closes one of a wall's gaps
+    traps: int = 0  # U-shaped dead ends, opening towards a start, goal behind
+    dynamic: Tuple[int, int] = (0, 0)
+    pair_dist: Tuple[float, float] = (2.0, 8.0)
+
+
+LEVELS = (
+    LevelSpec("open room, few obstacles", boxes=(2, 5), pair_dist=(2.0, 7.0)),
+    LevelSpec("obstacles of various sizes", boxes=(6, 12), box_half=(0.15, 1.2), discs=(3, 6),
+              disc_radius=(0.2, 0.9), pair_dist=(3.0, 10.0)),
+    LevelSpec("narrow passages", boxes=(3, 8), walls=2, second_gap=0.5, pair_dist=(4.0, 14.0)),
+    LevelSpec("dead ends", boxes=(3, 8), traps=3, pair_dist=(3.0, 14.0)),
+    LevelSpec("clutter and dynamic obstacles", boxes=(18, 30), box_half=(0.15, 0.45),
+              discs=(8, 16), disc_radius=(0.15, 0.4), dynamic=(2, 4), pair_dist=(4.0, 16.0)),
+    LevelSpec("everything, paths a random obstacle may block", boxes=(6, 12), box_half=(0.15, 0.6),
+              discs=(2, 6), walls=1, second_gap=1.0, blocker=0.5, traps=2, dynamic=(2, 4),
+              pair_dist=(5.0, 18.0)),
+)
+
+WALL_HALF = 0.1  # interior and border walls are 0.2 m thick (ours)
+
+
+@flax.struct.dataclass
+class WorldBank:
+    occ: jax.Array  # (W, G, G) uint8
+    field: jax.Array  # (W, G, G) uint32, envs.grid.pack_field (ray marching, clearance)
+    pairs: jax.Array  # (W, P, 4) start xy, goal xy
+    n_pairs: jax.Array  # (W,) int32, the first n_pairs pairs are valid
+    spawn: jax.Array  # (W, P, 2) free reachable points where dynamic discs may start
+    heading: jax.Array  # (W,) float32 start heading, NaN = draw at random
+    n_dynamic: jax.Array  # (W,) int32 dynamic obstacles active in this world
+    level_start: jax.Array  # (L,) first world of each level
+    level_count: jax.Array  # (L,) worlds of each level
+
+    @property
+    def n_worlds(self) -> int:
+        return self.occ.shape[0]
+
+
+def _u(key, shape, lo, hi):
+    return jax.random.uniform(key, shape, minval=lo, maxval=hi)
+
+
+def _active(key, m, lo_hi):
+    n = jax.random.randint(key, (), lo_hi[0], lo_hi[1] + 1)
+    return (jnp.arange(m) < n).astype(jnp.float32)
+
+
+def _layout(key, spec: LevelSpec, cfg: EnvConfig):
+    """Random shapes of one world: boxes, discs, carved gaps, blockers, and anchor pairs."""
+    S = cfg.arena_size
+    ks = iter(jax.random.split(key, 32))
+    nb, nd = spec.boxes[1], spec.discs[1]
+    boxes = jnp.stack([_u(next(ks), (nb,), 1.0, S - 1.0), _u(next(ks), (nb,), 1.0, S - 1.0),
+                       _u(next(ks), (nb,), *spec.box_half), _u(next(ks), (nb,), *spec.box_half),
+                       _u(next(ks), (nb,), 0.0, np.pi), _active(next(ks), nb, spec.boxes)], -1)
+    discs = jnp.stack([_u(next(ks), (nd,), 1.0, S - 1.0), _u(next(ks), (nd,), 1.0, S - 1.0),
+                       _u(next(ks), (nd,), *spec.disc_radius), _active(next(ks), nd, spec.discs)],
+                      -1)
+    # Parallel walls, each with two gaps; a blocker may close one of them.
+    nw = spec.walls
+    vertical = jax.random.bernoulli(next(ks))
+    pos = S * (jnp.arange(nw) + 1.0) / (nw + 1) + _u(next(ks), (nw,), -1.0, 1.0)
+    g1 = _u(next(ks), (nw,), 1.5, S / 2 - 1.0)
+    g2 = _u(next(ks), (nw,), S / 2 + 1.0, S - 1.5)
+    gw = _u(next(ks), (nw, 2), 0.4, 0.6)  # gap half-width: 0.8-1.2 m openings
+    open2 = jax.random.bernoulli(next(ks), spec.second_gap, (nw,))
+    block = jax.random.bernoulli(next(ks), spec.blocker, (nw,))
+    which = jax.random.bernoulli(next(ks), 0.5, (nw,))
+
+    def along(a, p):  # coordinates of a point `a` along a wall at offset p
+        return jnp.where(vertical, jnp.stack([p, a], -1), jnp.stack([a, p], -1))
+
+    ang = jnp.where(vertical, np.pi / 2, 0.0)
+    ones = jnp.ones((nw,))
+    walls = jnp.concatenate([along(ones * S / 2, pos), jnp.stack(
+        [ones * S / 2, ones * WALL_HALF, ones * ang, ones], -1)], -1)
+    gap_c = jnp.stack([along(g1, pos), along(g2, pos)], 1)  # (nw, 2, 2)
+    gap_open = jnp.stack([ones, open2.astype(jnp.float32)], 1)
+    carve = jnp.concatenate([gap_c, gw[..., None], jnp.full((nw, 2, 1), 3 * WALL_HALF),
+                             jnp.full((nw, 2, 1), ang), gap_open[..., None]], -1).reshape(-1, 6)
+    bsel = jnp.where(which, 1, 0)
+    bc = gap_c[jnp.arange(nw), bsel]
+    blockers = jnp.concatenate([bc, gw[jnp.arange(nw), bsel][:, None] + 0.15,
+                                jnp.full((nw, 1), 0.3), jnp.full((nw, 1), ang),
+                                (block & (gap_open[jnp.arange(nw), bsel] > 0))[:, None]], -1)
+    # U-traps: opening towards +u, start in front of it, goal behind its base.
+    nt = spec.traps
+    tc = jnp.stack([_u(next(ks), (nt,), 4.0, S - 4.0), _u(next(ks), (nt,), 4.0, S - 4.0)], -1)
+    phi = _u(next(ks), (nt,), -np.pi, np.pi)
+    half_in = _u(next(ks), (nt,), 0.9, 1.5)
+    depth = _u(next(ks), (nt,), 2.0, 3.5)
+    u = jnp.stack([jnp.cos(phi), jnp.sin(phi)], -1)
+    n = jnp.stack([-u[:, 1], u[:, 0]], -1)
+    t = 0.08
+    base = jnp.concatenate([tc - u * depth[:, None] / 2, jnp.stack(
+        [jnp.full((nt,), t), half_in + 2 * t, phi, jnp.ones((nt,))], -1)], -1)
+    arm_off = (half_in + t)[:, None] * n
+    arm = lambda s: jnp.concatenate([tc + s * arm_off, jnp.stack(  # noqa: E731
+        [depth / 2 + t, jnp.full((nt,), t), phi, jnp.ones((nt,))], -1)], -1)
+    traps = jnp.concatenate([base, arm(1.0), arm(-1.0)], 0)
+    starts = tc + u * (depth / 2 + _u(next(ks), (nt,), 1.5, 3.0))[:, None]
+    goals = tc - u * (depth / 2 + _u(next(ks), (nt,), 1.0, 2.0))[:, None]
+    anchors = jnp.concatenate([starts, goals], -1)
+    solid = jnp.concatenate([boxes, walls, traps], 0)
+    return solid, discs, carve, blockers, anchors, _active(next(ks), cfg.n_dynamic, spec.dynamic)
+
+
+def rasterise(cfg: EnvConfig, solid, discs, carve, blockers):
+    X, Y = grid.cell_centres(cfg.grid_size, cfg.cell_size)
+    occ = grid.border_mask(cfg.grid_size, max(1, int(round(2 * WALL_HALF / cfg.cell_size))))
+    occ = occ | grid.boxes_mask(X, Y, solid) | grid.discs_mask(X, Y, discs)
+    occ = occ & ~grid.boxes_mask(X, Y, carve)
+    return occ | grid.boxes_mask(X, Y, blockers)
+
+
+def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
+    """Fields, reachable space and start/goal pairs (anchors first when they qualify)."""
+    c = cfg.cell_size
+    clear = grid.body_clearance(occ, c)
+    reach = grid.largest_component(clear >= cfg.robot_radius + 0.5 * c)
+    cand = reach & (clear >= cfg.robot_radius + cfg.clearance)
+    P = cfg.pairs_per_world
+    X, Y = grid.cell_centres(cfg.grid_size, c)
+    score = jnp.where(cand, jax.random.gumbel(key, cand.shape), -jnp.inf).reshape(-1)
+    _, idx = jax.lax.top_k(score, 4 * P)
+    ok_pt = score[idx] > -jnp.inf
+    pts = jnp.stack([X.reshape(-1)[idx], Y.reshape(-1)[idx]], -1)
+    rand = jnp.concatenate([pts[: 2 * P], pts[2 * P:]], -1)
+    rand_ok = ok_pt[: 2 * P] & ok_pt[2 * P:]
+
+    def in_cand(p):
+        ij = jnp.clip((p / c).astype(jnp.int32), 0, cfg.grid_size - 1)
+        return cand[ij[..., 1], ij[..., 0]]
+
+    anchor_ok = in_cand(anchors[:, :2]) & in_cand(anchors[:, 2:])
+    allp = jnp.concatenate([anchors, rand], 0)
+    dist = jnp.linalg.norm(allp[:, :2] - allp[:, 2:], axis=-1)
+    ok = jnp.concatenate([anchor_ok, rand_ok]) & (dist >= pair_dist[0]) & (dist <= pair_dist[1])
+    order = jnp.argsort(~ok, stable=True)[:P]
+    return dict(occ=occ.astype(jnp.uint8), field=grid.pack_field(occ, clear, c),
+                pairs=allp[order], n_pairs=jnp.minimum(ok.sum(), P).astype(jnp.int32),
+                spawn=jnp.where(ok_pt[:P, None], pts[:P], pts[:1]))
+
+
+def generate_level(key, level: int, cfg: EnvConfig, n: int):
+    """n worlds of training level `level` (0-based), as a dict of stacked arrays."""
+    spec = LEVELS[level]
+
+    def one(k):
+        k1, k2 = jax.random.split(k)
+        solid, discs, carve, blockers, anchors, dyn = _layout(k1, spec, cfg)
+        occ = rasterise(cfg, solid, discs, carve, blockers)
+        w = finish_world(k2, cfg, occ, anchors, spec.pair_dist)
+        w["n_dynamic"] = dyn.sum().astype(jnp.int32)
+        return w
+
+    return jax.jit(jax.vmap(one))(jax.random.split(key, n))
+
+
+def stack_bank(parts, headings=None) -> WorldBank:
+    """Concatenates per-level dicts (one level each, in order) into a WorldBank."""
+    counts = np.array([p["occ"].shape[0] for p in parts])
+    cat = {k: jnp.concatenate([p[k] for p in parts]) for k in parts[0]}
+    W = int(counts.sum())
+    if headings is None:
+        headings = jnp.full((W,), jnp.nan, jnp.float32)
+    return WorldBank(heading=jnp.asarray(headings, jnp.float32),
+                     level_start=jnp.asarray(np.concatenate([[0], np.cumsum(counts)[:-1]]),
+                                             jnp.int32),
+                     level_count=jnp.asarray(counts, jnp.int32), **cat)
+
+
+def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
+               levels=range(len(LEVELS)), max_tries: int = 5) -> WorldBank:
+    """The training bank: worlds_per_level worlds for each level, each with >= 1 valid pair."""
+    K = worlds_per_level or cfg.worlds_per_level
+    parts = []
+    for lv in levels:
+        key, sub = jax.random.split(key)
+        part = generate_level(sub, lv, cfg, K)
+        for _ in range(max_tries):  # regenerate the rare world without a valid pair
+            bad = np.nonzero(np.asarray(part["n_pairs"]) == 0)[0]
+            if len(bad) == 0:
+                break
+            key, sub = jax.random.split(key)
+            fresh = generate_level(sub, lv, cfg, len(bad))
+            part = {k: v.at[bad].set(fresh[k]) for k, v in part.items()}
+        else:
+            raise RuntimeError(f"level {lv + 1}: could not generate worlds with a reachable goal")
+        parts.append(part)
+    return stack_bank(parts)

@@ -1,0 +1,27 @@
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+from envs.config import EnvConfig  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def cfg():
+    return EnvConfig(worlds_per_level=2, pairs_per_world=8)
+
+
+@pytest.fixture(scope="session")
+def bank(cfg):
+    from envs.worlds import build_bank
+
+    return build_bank(jax.random.PRNGKey(0), cfg)
+
+
+@pytest.fixture(scope="session")
+def test_bank(cfg):
+    from envs.test_worlds import build_test_bank
+
+    return build_test_bank(cfg)

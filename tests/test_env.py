@@ -1,0 +1,184 @@
+"""NavEnv: brax interface, purity, auto-reset, collisions, metrics, realism."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import numpy_ref
+from envs.nav_env import EPISODE_METRICS, NavEnv
+from envs.reward import TERMS
+
+N = 32
+
+
+@pytest.fixture(scope="module")
+def env(cfg, bank):
+    return NavEnv(cfg, bank)
+
+
+@pytest.fixture(scope="module")
+def fns(env):
+    return jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+
+
+def test_brax_interface(env):
+    from brax.envs.base import Env
+
+    assert isinstance(env, Env)
+    assert env.observation_size == env.cfg.n_segments + 4
+    assert env.action_size == 2
+    st = env.reset(jax.random.PRNGKey(0))
+    assert st.obs.shape == (env.observation_size,)
+    st2 = env.step(st, jnp.zeros(2))
+    assert st2.obs.shape == st.obs.shape and st2.reward.shape == ()
+
+
+def test_pure_and_deterministic(fns):
+    reset, step = fns
+    keys = jax.random.split(jax.random.PRNGKey(1), N)
+    a = jnp.tile(jnp.array([0.3, 0.2]), (N, 1))
+    s1 = step(reset(keys), a)
+    s2 = step(reset(keys), a)
+    assert jax.tree.all(jax.tree.map(lambda x, y: bool(jnp.all(x == y)), s1, s2))
+
+
+def test_observation_normalised(fns, env):
+    reset, step = fns
+    st = reset(jax.random.split(jax.random.PRNGKey(2), N))
+    d = env.cfg.n_segments
+    for _ in range(20):
+        st = step(st, jax.random.uniform(jax.random.PRNGKey(3), (N, 2), minval=-1, maxval=1))
+        o = np.asarray(st.obs)
+        assert np.all((o[:, :d] >= 0) & (o[:, :d] <= 1))
+        assert np.all((o[:, d] >= 0) & (o[:, d] <= 1)) and np.all(np.abs(o[:, d + 1]) <= 1)
+        assert np.all((o[:, d + 2] >= 0) & (o[:, d + 2] <= 3)) and np.all(np.abs(o[:, d + 3]) <= 1)
+
+
+def test_never_inside_an_obstacle_without_the_episode_ending(cfg, bank, fns):
+    reset, step = fns
+    st = reset(jax.random.split(jax.random.PRNGKey(4), N))
+    key = jax.random.PRNGKey(5)
+    collisions = 0
+    for _ in range(60):
+        key, k = jax.random.split(key)
+        prev = st
+        act = jax.random.uniform(k, (N, 2), minval=-1, maxval=1).at[:, 0].set(1.0)
+        st = step(st, act)
+        done = np.asarray(st.done) > 0
+        collisions += int(np.asarray(st.metrics["collision"]).sum())
+        ps = st.pipeline_state
+        for i in np.nonzero(~done)[0]:
+            occ = np.asarray(bank.occ[int(ps.world[i])])
+            dist = numpy_ref.body_distance(occ, cfg.cell_size, np.asarray(ps.robot.pos[:, i]))
+            assert dist >= cfg.robot_radius - 1e-5
+            on = np.asarray(ps.dyn_on[i]) & (int(ps.t[i]) >= np.asarray(ps.dyn_appear[i]))
+            gaps = np.linalg.norm(np.asarray(ps.dyn_pos[i]) - np.asarray(ps.robot.pos[:, i]),
+                                  axis=-1) - np.asarray(ps.dyn_rad[i])
+            assert np.all(gaps[on] >= cfg.robot_radius - 1e-5)
+        del prev
+    assert collisions > 0, "full speed with random turns must hit something"
+
+
+def test_auto_reset_draws_new_worlds_and_respects_level_probs(env, fns):
+    reset, step = fns
+    probs = jnp.zeros(6).at[3].set(1.0)
+    st = reset(jax.random.split(jax.random.PRNGKey(6), N))
+    st = st.replace(info=dict(st.info, level_probs=jnp.tile(probs, (N, 1))))
+    starts = set()
+    for _ in range(120):
+        st = step(st, jnp.tile(jnp.array([1.0, 0.0]), (N, 1)))
+        d = np.asarray(st.done) > 0
+        ps = st.pipeline_state
+        for i in np.nonzero(d)[0]:
+            assert int(ps.level[i]) == 3
+            assert int(ps.t[i]) == 0
+            starts.add((int(ps.world[i]), float(ps.robot.x[i])))
+    assert len(starts) > 3, "each reset draws a new world/start, not a replay of the first"
+
+
+def test_metrics_contain_terms_and_sum_to_reward(fns):
+    reset, step = fns
+    st = step(reset(jax.random.split(jax.random.PRNGKey(7), N)), jnp.zeros((N, 2)))
+    for k in TERMS + EPISODE_METRICS:
+        assert k in st.metrics
+    total = sum(st.metrics[k] for k in TERMS)
+    np.testing.assert_allclose(np.asarray(total), np.asarray(st.reward), rtol=1e-5, atol=1e-5)
+
+
+def test_episode_ends_with_exactly_one_outcome(fns):
+    reset, step = fns
+    st = reset(jax.random.split(jax.random.PRNGKey(8), N))
+    seen = 0
+    for _ in range(80):
+        st = step(st, jnp.tile(jnp.array([1.0, 0.3]), (N, 1)))
+        d = np.asarray(st.done) > 0
+        m = {k: np.asarray(v) for k, v in st.metrics.items()}
+        outcome = m["success"] + m["collision"] + m["timeout"]
+        assert np.all(outcome[d] == 1) and np.all(outcome[~d] == 0)
+        assert np.all(np.asarray(st.info["first"])[d] == 1)
+        seen += d.sum()
+    assert seen > 0
+
+
+def test_timeout_and_truncation(cfg, bank):
+    env = NavEnv(cfg, bank, episode_steps=5)
+    st = env.reset(jax.random.PRNGKey(9))
+    step = jax.jit(env.step)
+    for i in range(5):
+        st = step(st, jnp.array([-1.0, 0.0]))  # stand still
+    assert float(st.done) == 1 and float(st.metrics["timeout"]) == 1
+    assert float(st.info["truncation"]) == 1 and float(st.metrics["episode_length"]) == 5
+
+
+def test_goal_reached_gives_lambda1(cfg, bank):
+    env = NavEnv(cfg, bank)
+    st = env.reset(jax.random.PRNGKey(10))
+    s = st.pipeline_state
+    # Put the goal just ahead of the robot.
+    ahead = s.robot.pos + 0.3 * jnp.array([jnp.cos(s.robot.theta), jnp.sin(s.robot.theta)])
+    st = st.replace(pipeline_state=s.replace(goal=ahead))
+    st = env.step(st, jnp.array([1.0, 0.0]))
+    if float(st.metrics["collision"]) == 0:
+        assert float(st.metrics["success"]) == 1 and float(st.reward) == cfg.lambda1
+
+
+def test_observation_and_action_delay(cfg, bank):
+    c = cfg.replace(obs_delay=(2, 2), action_delay=(0, 0), range_noise_std=(0.0, 0.0),
+                    beam_dropout=(0.0, 0.0))
+    env = NavEnv(c, bank, episode_steps=1000)
+    step = jax.jit(lambda s, a: env.step_with(bank, s, a, auto_reset=False))
+    st = env.reset(jax.random.PRNGKey(11))
+    newest = []
+    for _ in range(4):
+        st = step(st, jnp.array([0.0, 0.5]))
+        newest.append(np.asarray(st.pipeline_state.obs_buf[0]))
+    np.testing.assert_allclose(np.asarray(st.obs), newest[-3])
+    c2 = cfg.replace(action_delay=(1, 1), obs_delay=(0, 0))
+    env2 = NavEnv(c2, bank, episode_steps=1000)
+    st = env2.reset(jax.random.PRNGKey(11))
+    st = env2.step_with(bank, st, jnp.array([1.0, 1.0]), auto_reset=False)
+    assert float(st.pipeline_state.robot.v) == 0.0  # the first command is still in flight
+    st = env2.step_with(bank, st, jnp.array([1.0, 1.0]), auto_reset=False)
+    assert float(st.pipeline_state.robot.v) > 0.0
+
+
+def test_realism_is_drawn_per_episode(cfg, bank, env):
+    st = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(12), 64))
+    ps = st.pipeline_state
+    for name, (lo, hi) in [("noise_std", cfg.range_noise_std), ("dropout", cfg.beam_dropout),
+                           ("lag_tau", cfg.velocity_lag), ("slip", cfg.slip)]:
+        v = np.asarray(getattr(ps, name))
+        assert v.min() >= lo and v.max() <= hi and v.std() > 0
+    assert set(np.asarray(ps.obs_delay).tolist()) <= set(range(cfg.obs_delay[0], cfg.obs_delay[1] + 1))
+
+
+def test_bad_config_names_the_field(cfg):
+    from envs.config import ConfigError
+
+    with pytest.raises(ConfigError, match="n_segments"):
+        cfg.replace(n_segments=30)
+    with pytest.raises(ConfigError, match="n_beams"):
+        cfg.replace(n_beams=16)
+    with pytest.raises(ConfigError, match="obs_delay"):
+        cfg.replace(obs_delay=(3, 1))
