@@ -22,6 +22,7 @@ class EnvConfig:
     worlds_per_level: int = 32  # (ours) size of the on-device world bank per training level
     pairs_per_world: int = 32  # (ours) start/goal pairs stored per bank world
     clearance: float = 0.35  # (ours) free margin around start and goal beyond the body radius
+    goal_distance: Tuple[float, float] = (0.0, 0.0)  # start-goal distance range; (0, 0) = levels'
 
     # Robot (paper IV-A): TurtleBot3-like unicycle.
     dt: float = 0.1
@@ -123,6 +124,8 @@ def validate(cfg: EnvConfig) -> EnvConfig:
          "must divide arena_size")
     need(cfg.worlds_per_level >= 1, "worlds_per_level", "must be >= 1")
     need(cfg.pairs_per_world >= 1, "pairs_per_world", "must be >= 1")
+    need(cfg.goal_distance == (0.0, 0.0) or 0 < cfg.goal_distance[0] <= cfg.goal_distance[1],
+         "goal_distance", "must be (0, 0) (the levels' ranges) or 0 < lo <= hi")
     need(cfg.dt > 0, "dt", "must be positive")
     need(cfg.v_max > 0, "v_max", "must be positive")
     need(cfg.w_max > 0, "w_max", "must be positive")

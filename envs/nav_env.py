@@ -280,7 +280,7 @@ class NavEnv(_BraxEnv):
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
         metrics = dict(terms)
         metrics.update(success=f(reached), collision=f(collided), timeout=f(timeout),
-                       episode_length=f(t), time_to_goal=jnp.where(reached, t * cfg.dt, 0.0),
+                       episode_length=f(t), time_to_goal=jnp.where(reached, t * cfg.dt, 0.0).astype(jnp.float32),
                        episode_return=ep_return, path_length=moved.path_len, level=f(s.level))
         info = dict(state.info, truncation=f(timeout), first=f(started))
         return state.replace(pipeline_state=nxt_s, obs=obs_buf[nxt_s.obs_delay], reward=rew,

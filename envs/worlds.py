@@ -180,12 +180,13 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
 def generate_level(key, level: int, cfg: EnvConfig, n: int):
     """n worlds of training level `level` (0-based), as a dict of stacked arrays."""
     spec = LEVELS[level]
+    dist = tuple(cfg.goal_distance) if cfg.goal_distance[1] > 0 else spec.pair_dist
 
     def one(k):
         k1, k2 = jax.random.split(k)
         solid, discs, carve, blockers, anchors, dyn = _layout(k1, spec, cfg)
         occ = rasterise(cfg, solid, discs, carve, blockers)
-        w = finish_world(k2, cfg, occ, anchors, spec.pair_dist)
+        w = finish_world(k2, cfg, occ, anchors, dist)
         w["n_dynamic"] = dyn.sum().astype(jnp.int32)
         return w
 

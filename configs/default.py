@@ -1,0 +1,11 @@
+"""What `python -m ctsac_jax.train` runs with no arguments: sized to the backend."""
+
+import jax
+
+
+def get_config():
+    if jax.default_backend() == "cpu":
+        from cpu import get_config as cfg
+    else:
+        from ctsac_compact import get_config as cfg
+    return cfg()

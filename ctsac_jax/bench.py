@@ -1,0 +1,320 @@
+"""Throughput and latency figures: `python -m ctsac_jax.bench {env,raycast,train,latency}`.
+
+  env      full environment step (dynamics, ray casting, clustering, reward, auto-reset with
+           new worlds) under a goal-seeking controller, robot-steps/s at several robot counts,
+           device memory per robot; and the ray caster against the JaxNav-style fixed-step peer
+           on the same worlds and poses, with both accuracies against exact traversal
+  raycast  the ray caster's loop-unroll and iteration variants (for tuning on a new device)
+  train    SAC update time (compact and paper sizes), compile time, training-chunk throughput
+  latency  batch-1 decision time of the exported PyTorch policy, preprocessing included
+
+Figures are printed as a table and, with --json PATH, written as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _sync(x):
+    jax.block_until_ready(x)
+    return x
+
+
+def _time(f, *args, reps=5):
+    """Median seconds of f(*args) after one warm-up call (compilation excluded)."""
+    _sync(f(*args))
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        _sync(f(*args))
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _device_name():
+    d = jax.devices()[0]
+    return f"{jax.default_backend()}:{d.device_kind}"
+
+
+def _bytes_in_use():
+    try:
+        s = jax.devices()[0].memory_stats()
+        return s.get("bytes_in_use") if s else None
+    except Exception:  # CPU backends may not report
+        return None
+
+
+def greedy_policy(obs, cfg):
+    """A goal-seeking controller in JAX (the benchmark's 'realistic' driver)."""
+    d = cfg.n_segments
+    segs = obs[:, :d] * cfg.max_range
+    angle = obs[:, d + 3] * jnp.pi
+    n_front = 3 * d // 4
+    front = segs[:, n_front // 2 - 2: n_front // 2 + 2].min(-1)
+    left = segs[:, n_front // 2: n_front].mean(-1)
+    right = segs[:, : n_front // 2].mean(-1)
+    w = jnp.clip(2.0 * angle, -1, 1)
+    blocked = front < 0.8
+    w = jnp.where(blocked, jnp.where(left > right, 1.0, -1.0), w)
+    v = jnp.where(blocked, 0.1, 0.3 + 0.7 * (1 - jnp.abs(angle) / jnp.pi))
+    return jnp.stack([2 * v - 1, w], -1)
+
+
+def bench_env(sizes, steps=100, worlds_per_level=32, peer=True):
+    from envs import lidar, numpy_ref, raycast
+    from envs.config import EnvConfig
+    from envs.nav_env import NavEnv
+    from envs.worlds import build_bank
+
+    cfg = EnvConfig(worlds_per_level=worlds_per_level)
+    t = time.perf_counter()
+    bank = _sync(build_bank(jax.random.PRNGKey(0), cfg))
+    bank_s = time.perf_counter() - t
+    bank_bytes = sum(x.nbytes for x in jax.tree.leaves(bank))
+    env = NavEnv(cfg, bank)
+    rows = []
+    for n in sizes:
+        base = _bytes_in_use()
+        reset = jax.jit(jax.vmap(env.reset_with, in_axes=(None, 0, None)))
+        st = _sync(reset(bank, jax.random.split(jax.random.PRNGKey(1), n),
+                         env.default_level_probs))
+        state_bytes = sum(x.nbytes for x in jax.tree.leaves(st))
+
+        def run(st, bank):
+            def body(s, _):
+                s = jax.vmap(env.step_with, in_axes=(None, 0, 0))(bank, s, greedy_policy(s.obs, cfg))
+                return s, s.done.sum()
+            return jax.lax.scan(body, st, None, length=steps)
+
+        f = jax.jit(run)
+        t = time.perf_counter()
+        c = f.lower(st, bank).compile()
+        compile_s = time.perf_counter() - t
+        try:
+            temp = c.memory_analysis().temp_size_in_bytes
+        except Exception:
+            temp = None
+        sec = _time(lambda: c(st, bank))
+        st2, dones = c(st, bank)
+        peak = _bytes_in_use()
+        rows.append(dict(robots=n, robot_steps_per_s=n * steps / sec,
+                         episodes_per_1k_steps=1000 * float(jnp.sum(dones)) / (n * steps),
+                         compile_s=compile_s,
+                         state_bytes_per_robot=state_bytes / n,
+                         temp_bytes_per_robot=None if temp is None else temp / n,
+                         bank_bytes_per_robot=bank_bytes / n,
+                         device_bytes_per_robot=None if peak is None or base is None
+                         else (peak - base + bank_bytes) / n))
+        del st, st2
+    out = dict(device=_device_name(), bank_worlds=int(bank.n_worlds), bank_build_s=bank_s,
+               bank_bytes=bank_bytes, steps_per_call=steps, env=rows)
+    if peer:
+        out["raycast_vs_peer"] = bench_peer(bank, cfg, sizes)
+    return out
+
+
+def bench_peer(bank, cfg, sizes, accuracy_poses=200):
+    """Scans/s of our caster and the fixed-step peer, same worlds and poses, and accuracy."""
+    from envs import lidar, numpy_ref, raycast
+
+    G = cfg.grid_size
+    ang = jnp.asarray(lidar.beam_angles(cfg.n_beams), jnp.float32)
+    rng = np.random.default_rng(0)
+    rows = []
+    for n in sizes:
+        w = rng.integers(bank.n_worlds, size=n)
+        q = rng.integers(int(bank.pairs.shape[1]), size=n)
+        p = np.asarray(bank.pairs)[w, q, :2] + rng.normal(0, 0.3, (n, 2))
+        th = rng.uniform(-np.pi, np.pi, n)
+        args = (jnp.asarray(w, jnp.int32), jnp.asarray(p, jnp.float32), jnp.asarray(th, jnp.float32))
+        ours = jax.jit(jax.vmap(lambda b, o, t: raycast.cast_grid(
+            bank.field.reshape(-1), b * G * G, G, cfg.cell_size, o, t + ang, cfg.max_range,
+            cfg.raycast_iters, cfg.unroll)))
+        peer = jax.jit(jax.vmap(lambda b, o, t: raycast.cast_fixed_step(
+            bank.occ.reshape(-1), b * G * G, G, cfg.cell_size, o, t + ang, cfg.max_range)))
+        try:
+            t_ours = _time(ours, *args)
+            t_peer = _time(peer, *args)
+        except Exception as e:  # e.g. out of memory for the peer at the largest size
+            rows.append(dict(robots=n, error=str(e).splitlines()[0][:200]))
+            continue
+        row = dict(robots=n, ours_scans_per_s=n / t_ours, peer_scans_per_s=n / t_peer,
+                   speedup=t_peer / t_ours)
+        if n == sizes[0]:
+            r_o, r_p = np.asarray(ours(*args)), np.asarray(peer(*args))
+            e_o, e_p = [], []
+            for i in range(min(accuracy_poses, n)):
+                a = np.asarray(jnp.asarray(th[i], jnp.float32) + ang, np.float64)
+                ref = numpy_ref.raycast_aw(np.asarray(bank.occ[w[i]]), cfg.cell_size,
+                                           np.asarray(args[1][i], np.float64), a, cfg.max_range)
+                e_o.append(np.abs(r_o[i] - ref))
+                e_p.append(np.abs(r_p[i] - ref))
+            e_o, e_p = np.concatenate(e_o), np.concatenate(e_p)
+            row.update(ours_mean_abs_err_m=float(e_o.mean()), peer_mean_abs_err_m=float(e_p.mean()),
+                       ours_within_cell=float((e_o <= cfg.cell_size).mean()),
+                       peer_within_cell=float((e_p <= cfg.cell_size).mean()),
+                       ours_max_err_m=float(e_o.max()), peer_max_err_m=float(e_p.max()))
+        rows.append(row)
+    return rows
+
+
+def bench_raycast(n=16384, unrolls=(1, 2, 4, 8, 32), iters=(24, 32)):
+    from envs import lidar, raycast
+    from envs.config import EnvConfig
+    from envs.worlds import build_bank
+
+    cfg = EnvConfig(worlds_per_level=32)
+    bank = build_bank(jax.random.PRNGKey(0), cfg)
+    G = cfg.grid_size
+    ang = jnp.asarray(lidar.beam_angles(cfg.n_beams), jnp.float32)
+    rng = np.random.default_rng(0)
+    w = rng.integers(bank.n_worlds, size=n)
+    p = np.asarray(bank.pairs)[w, 0, :2] + rng.normal(0, 0.3, (n, 2))
+    args = (jnp.asarray(w, jnp.int32), jnp.asarray(p, jnp.float32),
+            jnp.asarray(rng.uniform(-3, 3, n), jnp.float32))
+    rows = []
+    for it in iters:
+        for u in unrolls:
+            f = jax.jit(jax.vmap(lambda b, o, t: raycast.cast_grid(
+                bank.field.reshape(-1), b * G * G, G, cfg.cell_size, o, t + ang, cfg.max_range,
+                it, u)))
+            rows.append(dict(robots=n, iters=it, unroll=u, scans_per_s=n / _time(f, *args)))
+    return dict(device=_device_name(), raycast=rows)
+
+
+def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robots=(),
+                dtype=None, reps=10):
+    from ctsac_jax.config import AgentConfig, Config, TrainConfig, validate
+    from ctsac_jax.sac import SAC
+    from envs.config import EnvConfig
+
+    out = dict(device=_device_name(), updates=[], chunks=[])
+    for name, E in sizes:
+        for B in batches:
+            kw = dict(embed=E, batch_size=B)
+            if dtype:
+                kw["compute_dtype"] = dtype
+            a = AgentConfig(**kw)
+            sac = SAC(a, 36)
+            st = sac.init(jax.random.PRNGKey(0))
+            T = a.history
+            rng = np.random.default_rng(0)
+            batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, 36)), jnp.float32),
+                         first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.05),
+                         action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
+                         reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
+                         term=jnp.zeros((B, T), bool), trunc=jnp.zeros((B, T), bool))
+            upd = jax.jit(sac.update)
+            t = time.perf_counter()
+            c = upd.lower(st, batch, jax.random.PRNGKey(1), 1.0).compile()
+            comp = time.perf_counter() - t
+
+            def many(st, k):
+                def body(s, kk):
+                    return c(s, batch, kk, 1.0)[0], None
+                return jax.lax.scan(body, st, jax.random.split(k, reps))[0]
+
+            f = jax.jit(many)
+            sec = _time(f, st, jax.random.PRNGKey(2), reps=3) / reps
+            out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
+                                       ms_per_update=1000 * sec, updates_per_s=1 / sec,
+                                       compile_s=comp))
+    for name, E, n, g in robots:
+        from ctsac_jax.trainer import Trainer
+
+        cfg = validate(Config(env=EnvConfig(worlds_per_level=16), agent=AgentConfig(
+            embed=E, compute_dtype=dtype or "float32"), train=TrainConfig(
+            num_envs=n, replay_capacity=max(100_000, n * 64), grad_steps=g, learning_starts=0,
+            chunk_rounds=20)))
+        tr = Trainer(cfg)
+        ts = tr.init(jax.random.PRNGKey(0))
+        t = time.perf_counter()
+        c = jax.jit(tr.chunk, donate_argnums=(0,)).lower(ts, tr.bank).compile()
+        comp = time.perf_counter() - t
+        ts, _ = _sync(c(ts, tr.bank))  # fills the replay past warm-up
+        t = time.perf_counter()
+        ts, _ = _sync(c(ts, tr.bank))
+        sec = time.perf_counter() - t
+        out["chunks"].append(dict(size=name, embed=E, robots=n, grad_steps=g,
+                                  env_steps_per_s=tr.steps_per_chunk() / sec,
+                                  updates_per_s=cfg.train.chunk_rounds * g / sec,
+                                  compile_s=comp))
+    return out
+
+
+def bench_latency(sizes=(("compact", 128), ("paper", 1024)), reps=200):
+    from ctsac_jax.export_to_torch import build_torch_policy_from_jax
+    from ctsac_jax.config import AgentConfig
+    from ctsac_jax.sac import SAC
+
+    rows = []
+    for name, E in sizes:
+        a = AgentConfig(embed=E)
+        sac = SAC(a, 36)
+        params = sac.init(jax.random.PRNGKey(0)).actor
+        pol = build_torch_policy_from_jax(a, params)
+        lat = pol.benchmark(reps=reps)
+        rows.append(dict(size=name, embed=E, **lat))
+    return dict(device="cpu (torch)", latency=rows)
+
+
+def _print(res):
+    def show(rows, title):
+        if not rows:
+            return
+        print(f"\n{title}")
+        keys = list(rows[0])
+        print(" | ".join(keys))
+        for r in rows:
+            print(" | ".join(f"{r.get(k):,.4g}" if isinstance(r.get(k), float) else str(r.get(k))
+                             for k in keys))
+
+    print(f"device: {res.get('device')}")
+    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "latency"):
+        show(res.get(k), k)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m ctsac_jax.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=("env", "raycast", "train", "latency"))
+    ap.add_argument("--robots", type=int, nargs="*", default=None,
+                    help="robot counts (default: 1k 4k 16k 64k on a GPU, 256 on a CPU)")
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--sizes", nargs="*", default=None, help="name:embed, e.g. compact:128")
+    ap.add_argument("--batches", type=int, nargs="*", default=[256])
+    ap.add_argument("--dtype", default=None, choices=("float32", "bfloat16"))
+    ap.add_argument("--chunks", nargs="*", default=[],
+                    help="training-chunk throughput: name:embed:robots:grad_steps")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    gpu = jax.default_backend() != "cpu"
+    sizes = [(s.split(":")[0], int(s.split(":")[1])) for s in a.sizes] if a.sizes else \
+        [("compact", 128), ("paper", 1024)]
+    if a.what == "env":
+        res = bench_env(a.robots or ([1024, 4096, 16384, 65536] if gpu else [256]), a.steps)
+    elif a.what == "raycast":
+        res = bench_raycast(n=(a.robots or [16384 if gpu else 256])[0])
+    elif a.what == "train":
+        chunks = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2]),
+                   int(c.split(":")[3])) for c in a.chunks]
+        res = bench_train(sizes, a.batches, chunks, a.dtype)
+    else:
+        res = bench_latency(sizes)
+    _print(res)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,255 @@
+"""Experiment configuration: frozen dataclasses of plain values, one place for every knob.
+
+A config file in configs/ defines `get_config() -> Config`. Command-line overrides take the
+form `section.field=value` (e.g. `agent.embed=256 train.num_envs=512`). `validate` checks
+every field once, before anything compiles, and names the bad one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import os
+import sys
+import typing
+from typing import Tuple
+
+from envs.config import ConfigError, EnvConfig
+from envs.config import validate as validate_env
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    algo: str = "sac"  # "sac" (CTSAC, CSAC, TSAC, C-TSAC) or "td3"
+    network: str = "transformer"  # "transformer" or "mlp"
+    history: int = 10  # T, original code
+    embed: int = 1024  # SPEC 2 / original code
+    heads: int = 8
+    enc_layers: int = 2
+    dec_layers: int = 2
+    ff_mult: int = 4
+    dropout: float = 0.1
+    mlp_hidden: Tuple[int, ...] = (256, 256)  # (ours) CSAC widths
+    compute_dtype: str = "float32"  # "bfloat16" runs the matrix products in bf16
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    lr: float = 5e-4  # paper III-B
+    weight_decay: float = 1e-4  # (ours) the paper uses weight decay without a value
+    grad_clip: float = 0.5  # original code, per network
+    gamma: float = 0.98  # paper III-B
+    tau: float = 0.005  # soft update of V target, original code
+    target_every: int = 2  # V target and actor updated every 2 updates, original code
+    policy_every: int = 2
+    batch_size: int = 256  # paper III-B, sequences
+    temperature: str = "eq8"  # "eq8": alpha0 / (1 + tau_alpha * n_e); "learned": the usual SAC
+    alpha0: float = 1.0  # eq. 8
+    alpha_decay: float = 1e-6  # eq. 8, tau
+    target_entropy: float = -2.0  # for "learned": -|A|
+    reward_scale: float = 1.0
+    # TD3 (DRL-robot-navigation, Cimurs et al.)
+    td3_hidden: Tuple[int, ...] = (800, 600)
+    td3_policy_noise: float = 0.2
+    td3_noise_clip: float = 0.5
+    td3_expl_noise: Tuple[float, float] = (1.0, 0.1)  # linear decay from, to
+    td3_expl_decay_steps: int = 500_000
+
+
+@dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    mode: str = "review"  # "review" (CTSAC), "switch" (C-TSAC), "none" (TSAC: final level only)
+    window: int = 100  # success window in episodes, original code
+    min_episodes: int = 30  # evaluated once this many episodes of the stage are logged
+    beta: float = 0.8  # advance above this success rate (Algorithm 1)
+    stop_rate: float = 0.95  # training ends above this on the last stage
+    start_stage: int = 1
+    clear_replay_on_switch: bool = False  # the original code clears; the review keeps old levels
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    num_envs: int = 1  # robots in parallel
+    replay_capacity: int = 100_000  # transitions (paper); rounded to whole iterations
+    update_every: int = 2  # environment iterations per update round (paper III-B)
+    grad_steps: int = 1  # gradient updates per round
+    learning_starts: int = 2560  # transitions before learning (original code)
+    total_env_steps: int = 1_000_000  # robot-steps, across all robots
+    max_minutes: float = 0.0  # wall-clock budget, 0 = none
+    chunk_rounds: int = 50  # update rounds per jitted chunk between host logs
+    checkpoint_every: int = 20  # chunks
+    seed: int = 1  # paper III-B
+    run_dir: str = "runs"
+    bank_refresh_chunks: int = 0  # regenerate the world bank every k chunks, 0 = never
+    eval_episodes: int = 0  # per test world at the end of training, 0 = skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    name: str = "ctsac"
+    env: EnvConfig = EnvConfig()
+    agent: AgentConfig = AgentConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    train: TrainConfig = TrainConfig()
+
+    def replace(self, **sections) -> "Config":
+        return dataclasses.replace(self, **sections)
+
+
+SECTIONS = ("env", "agent", "curriculum", "train")
+
+
+def _coerce(text: str, typ, where: str):
+    origin = typing.get_origin(typ)
+    try:
+        if typ is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if typ is int:
+            return int(float(text)) if "e" in text.lower() else int(text)
+        if typ is float:
+            return float(text)
+        if typ is str:
+            return text
+        if origin in (tuple, Tuple):
+            args = typing.get_args(typ)
+            inner = args[0] if args else float
+            parts = [p for p in text.strip("()[] ").split(",") if p.strip()]
+            return tuple(_coerce(p.strip(), inner, where) for p in parts)
+    except ValueError:
+        raise ConfigError(f"{where}: cannot read {text!r} as {getattr(typ, '__name__', typ)}")
+    raise ConfigError(f"{where}: unsupported field type {typ}")
+
+
+def apply_overrides(cfg: Config, overrides) -> Config:
+    """Applies `section.field=value` strings; unknown sections or fields are errors."""
+    hints = {s: typing.get_type_hints(type(getattr(cfg, s))) for s in SECTIONS}
+    for ov in overrides:
+        if "=" not in ov:
+            raise ConfigError(f"override {ov!r}: expected section.field=value")
+        lhs, value = ov.split("=", 1)
+        if lhs == "name":
+            cfg = cfg.replace(name=value)
+            continue
+        if "." not in lhs or lhs.split(".", 1)[0] not in SECTIONS:
+            raise ConfigError(f"override {ov!r}: the field must be one of "
+                              f"{', '.join(s + '.<field>' for s in SECTIONS)} or name")
+        sec, field = lhs.split(".", 1)
+        if field not in hints[sec]:
+            raise ConfigError(f"{lhs}: no such field in {sec} (fields: "
+                              f"{', '.join(sorted(hints[sec]))})")
+        new = dataclasses.replace(getattr(cfg, sec),
+                                  **{field: _coerce(value, hints[sec][field], lhs)})
+        cfg = cfg.replace(**{sec: new})
+    return cfg
+
+
+def validate(cfg: Config) -> Config:
+    validate_env(cfg.env)
+    a, c, t = cfg.agent, cfg.curriculum, cfg.train
+
+    def need(cond, field, msg):
+        if not cond:
+            sec, name = field.split(".")
+            raise ConfigError(f"{field}: {msg}, got {getattr(getattr(cfg, sec), name)!r}")
+
+    need(a.algo in ("sac", "td3"), "agent.algo", "must be 'sac' or 'td3'")
+    need(a.network in ("transformer", "mlp"), "agent.network", "must be 'transformer' or 'mlp'")
+    need(a.history >= 1, "agent.history", "must be >= 1")
+    need(a.embed >= 8, "agent.embed", "must be >= 8")
+    need(a.heads >= 1 and a.embed % a.heads == 0, "agent.heads", "must divide agent.embed")
+    need(a.enc_layers >= 0, "agent.enc_layers", "must be >= 0")
+    need(a.dec_layers >= 1 or a.network == "mlp", "agent.dec_layers", "must be >= 1")
+    need(a.ff_mult >= 1, "agent.ff_mult", "must be >= 1")
+    need(0.0 <= a.dropout < 1.0, "agent.dropout", "must lie in [0, 1)")
+    need(len(a.mlp_hidden) >= 1 and min(a.mlp_hidden) >= 1, "agent.mlp_hidden",
+         "must list positive widths")
+    need(a.compute_dtype in ("float32", "bfloat16"), "agent.compute_dtype",
+         "must be 'float32' or 'bfloat16'")
+    need(a.log_std_min < a.log_std_max, "agent.log_std_min", "must be below log_std_max")
+    need(a.lr > 0, "agent.lr", "must be positive")
+    need(a.weight_decay >= 0, "agent.weight_decay", "must be >= 0")
+    need(a.grad_clip > 0, "agent.grad_clip", "must be positive")
+    need(0 < a.gamma < 1, "agent.gamma", "must lie in (0, 1)")
+    need(0 < a.tau <= 1, "agent.tau", "must lie in (0, 1]")
+    need(a.target_every >= 1, "agent.target_every", "must be >= 1")
+    need(a.policy_every >= 1, "agent.policy_every", "must be >= 1")
+    need(a.batch_size >= 1, "agent.batch_size", "must be >= 1")
+    need(a.temperature in ("eq8", "learned"), "agent.temperature", "must be 'eq8' or 'learned'")
+    need(a.alpha0 >= 0, "agent.alpha0", "must be >= 0")
+    need(a.alpha_decay >= 0, "agent.alpha_decay", "must be >= 0")
+    need(a.reward_scale > 0, "agent.reward_scale", "must be positive")
+    need(len(a.td3_hidden) >= 1, "agent.td3_hidden", "must list widths")
+    need(c.mode in ("review", "switch", "none"), "curriculum.mode",
+         "must be 'review', 'switch' or 'none'")
+    need(c.window >= 1, "curriculum.window", "must be >= 1")
+    need(1 <= c.min_episodes <= c.window, "curriculum.min_episodes",
+         "must lie in [1, curriculum.window]")
+    need(0 < c.beta <= 1, "curriculum.beta", "must lie in (0, 1]")
+    need(0 < c.stop_rate <= 1, "curriculum.stop_rate", "must lie in (0, 1]")
+    need(1 <= c.start_stage <= cfg.env.n_levels, "curriculum.start_stage",
+         f"must lie in [1, {cfg.env.n_levels}]")
+    need(t.num_envs >= 1, "train.num_envs", "must be >= 1")
+    need(t.update_every >= 1, "train.update_every", "must be >= 1")
+    need(t.grad_steps >= 0, "train.grad_steps", "must be >= 0")
+    need(t.learning_starts >= 0, "train.learning_starts", "must be >= 0")
+    need(t.total_env_steps >= t.num_envs, "train.total_env_steps", "must cover one iteration")
+    need(t.max_minutes >= 0, "train.max_minutes", "must be >= 0")
+    need(t.chunk_rounds >= 1, "train.chunk_rounds", "must be >= 1")
+    need(t.checkpoint_every >= 1, "train.checkpoint_every", "must be >= 1")
+    need(t.bank_refresh_chunks >= 0, "train.bank_refresh_chunks", "must be >= 0")
+    need(t.eval_episodes >= 0, "train.eval_episodes", "must be >= 0")
+    slots = t.replay_capacity // t.num_envs
+    need(slots >= a.history + 2, "train.replay_capacity",
+         f"must hold at least agent.history + 2 = {a.history + 2} steps per robot "
+         f"({t.num_envs} robots)")
+    return cfg
+
+
+def load(path: str) -> Config:
+    """Imports a config file and returns its get_config()."""
+    if not os.path.isfile(path):
+        here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                            "configs", os.path.basename(path))
+        cand = [p for p in (path + ".py", here, here + ".py") if os.path.isfile(p)]
+        if not cand:
+            raise ConfigError(f"config file not found: {path}")
+        path = cand[0]
+    spec = importlib.util.spec_from_file_location("_ctsac_config", path)
+    mod = importlib.util.module_from_spec(spec)
+    folder = os.path.dirname(os.path.abspath(path))
+    sys.path.insert(0, folder)  # configs import each other by file name
+    try:
+        spec.loader.exec_module(mod)
+    except Exception as e:  # a user's file; report it in one line
+        raise ConfigError(f"config file {path}: {type(e).__name__}: {e}") from None
+    finally:
+        sys.path.remove(folder)
+    if not hasattr(mod, "get_config"):
+        raise ConfigError(f"config file {path}: defines no get_config()")
+    cfg = mod.get_config()
+    if not isinstance(cfg, Config):
+        raise ConfigError(f"config file {path}: get_config() must return ctsac_jax.config.Config")
+    return cfg
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict) -> Config:
+    def build(cls, v):
+        hints = typing.get_type_hints(cls)
+        kw = {}
+        for k, x in v.items():
+            if k not in hints:
+                continue
+            typ = hints[k]
+            kw[k] = tuple(x) if typing.get_origin(typ) in (tuple, Tuple) else x
+        return cls(**kw)
+
+    return Config(name=d.get("name", "ctsac"), env=build(EnvConfig, d["env"]),
+                  agent=build(AgentConfig, d["agent"]),
+                  curriculum=build(CurriculumConfig, d["curriculum"]),
+                  train=build(TrainConfig, d["train"]))

@@ -1,0 +1,323 @@
+"""The paper's evaluation protocol (IV-A): held-out test worlds, R runs per world from the
+world's fixed start and goal (runs differ in sensor noise, delays, dynamic obstacles and seed),
+at most 1000 steps a run, all runs of a world in one vmapped, jitted rollout.
+
+    python -m ctsac_jax.evaluate RUN_DIR [RUN_DIR ...] [--planner rrt_star_dwa far]
+        [--runs 100] [--max-steps 1000] [--map MAP.yaml --start X Y YAW --goal X Y] [--out DIR]
+
+Metrics per world and overall: success rate (SR), collision and time-out rates (Wilson 95% CIs),
+mean time to goal of the successful runs and mean path length (bootstrap 95% CIs), and the
+success-rate-weighted exploration time SET = (mean time to goal of successful runs) / SR, in
+seconds (the paper does not define SET; lower is better, and it grows as SR falls). Outputs:
+results.json, results.md, sr_set.png (bars with CIs, as the paper's Fig. 7 d-f) and
+trajectories.png (each world with every method's runs drawn over it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ctsac_jax import stats
+from ctsac_jax.networks import segment_ids  # noqa: F401  (policies build masks from it)
+from envs.config import EnvConfig
+from envs.nav_env import NavEnv
+
+PLANNER_NAMES = ("rrt_star_dwa", "far")
+
+
+def rollout_policy(env: NavEnv, bank, world: int, agent, params, keys, max_steps: int, T: int):
+    """All runs of one world at once; a finished run is frozen. Returns numpy arrays."""
+    R = keys.shape[0]
+
+    def reset(k):
+        return env.reset_with(bank, k, world=world)
+
+    st = jax.vmap(reset)(keys)
+    last = jnp.arange(T) == T - 1
+    hist = (jnp.zeros((R, T, env.observation_size)).at[:, -1].set(st.obs),
+            jnp.broadcast_to(last, (R, T)), jnp.broadcast_to(last, (R, T)))
+    zeros = jnp.zeros((R,))
+    out0 = dict(success=zeros, collision=zeros, timeout=zeros, steps=zeros, time_to_goal=zeros,
+                path_length=zeros)
+
+    def body(carry, k):
+        st, (ho, hf, hv), done, out = carry
+        act = agent.act(params, ho, hf, hv, k, deterministic=True)
+        nxt = jax.vmap(lambda s, a: env.step_with(bank, s, a, auto_reset=False))(st, act)
+        new = (nxt.done > 0) & ~done
+        m = nxt.metrics
+        out = {key: jnp.where(new, m[src], out[key]) for key, src in (
+            ("success", "success"), ("collision", "collision"), ("timeout", "timeout"),
+            ("steps", "episode_length"), ("time_to_goal", "time_to_goal"),
+            ("path_length", "path_length"))}
+        st = jax.tree.map(lambda a, b: jnp.where(
+            done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), st, nxt)
+        roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
+        hist = (roll(ho, st.obs), roll(hf, jnp.zeros((R,), bool)), roll(hv, jnp.ones((R,), bool)))
+        return (st, hist, done | new, out), st.pipeline_state.robot.pos
+
+    f = jax.jit(lambda c, ks: jax.lax.scan(body, c, ks))
+    (st, _, done, out), traj = f((st, hist, jnp.zeros((R,), bool), out0),
+                                 jax.random.split(keys[0], max_steps))
+    out = {k: np.asarray(v) for k, v in out.items()}
+    start = np.asarray(jax.vmap(reset)(keys).pipeline_state.robot.pos)
+    traj = np.concatenate([start[None], np.asarray(traj)], 0).transpose(1, 0, 2)  # (R, T+1, 2)
+    lengths = np.where(out["steps"] > 0, out["steps"], max_steps).astype(int)
+    return out, [traj[i, : lengths[i] + 1] for i in range(R)]
+
+
+def rollout_planner(name, env, bank, world, keys, max_steps):
+    from ctsac_jax.planners import run_episode
+
+    rows, trajs = [], []
+    for i, k in enumerate(keys):
+        r = run_episode(name, env, bank, world, k, max_steps, seed=i)
+        rows.append(r)
+        trajs.append(np.asarray(r["trajectory"]))
+    out = {k: np.array([float(r[k]) if k != "time_to_goal" or r["success"] else 0.0
+                        for r in rows]) for k in ("success", "collision", "timeout",
+                                                  "time_to_goal", "path_length")}
+    out["steps"] = np.array([r["steps"] for r in rows], float)
+    return out, trajs
+
+
+def summarize(out: dict) -> dict:
+    n = len(out["success"])
+    ok = out["success"] > 0
+    k = int(ok.sum())
+    res = dict(runs=n)
+    for name in ("success", "collision", "timeout"):
+        r, lo, hi = stats.wilson(int((out[name] > 0).sum()), n)
+        res[{"success": "SR"}.get(name, name + "_rate")] = dict(value=r, ci=[lo, hi])
+    for name, key in (("time_to_goal_s", "time_to_goal"), ("path_length_m", "path_length")):
+        m, lo, hi = stats.bootstrap_mean(out[key][ok])
+        res[name] = dict(value=m, ci=[lo, hi])
+    v, lo, hi = stats.set_with_ci(out["time_to_goal"][ok], k, n)
+    res["SET_s"] = dict(value=v, ci=[lo, hi])
+    return res
+
+
+def _pool(outs):
+    return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+
+
+class PolicyMethod:
+    def __init__(self, path: str):
+        from ctsac_jax import policy_io
+
+        self.cfg, self.agent, self.params, self.step = policy_io.load(path)
+        self.name = self.cfg.name
+        self.path = path
+
+    def run(self, env, bank, world, keys, max_steps):
+        return rollout_policy(env, bank, world, self.agent, self.params, keys, max_steps,
+                              self.cfg.agent.history)
+
+
+class PlannerMethod:
+    def __init__(self, name: str):
+        if name not in PLANNER_NAMES:
+            raise ValueError(f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}")
+        self.name = name
+
+    def run(self, env, bank, world, keys, max_steps):
+        return rollout_planner(self.name, env, bank, world, keys, max_steps)
+
+
+def evaluate(methods, env_cfg: EnvConfig, runs: int = 100, max_steps: int = 1000, seed: int = 0,
+             bank=None, world_names=None, progress=True):
+    """{'worlds': names, 'methods': {name: {'per_world': [...], 'overall': ...}}, 'traj': ...}."""
+    if bank is None:
+        from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
+
+        bank, world_names = build_test_bank(env_cfg), list(TEST_WORLD_NAMES)
+    world_names = world_names or [f"world {i + 1}" for i in range(bank.n_worlds)]
+    env = NavEnv(env_cfg, bank, episode_steps=max_steps)
+    res = dict(worlds=world_names, runs=runs, max_steps=max_steps, seed=seed, methods={})
+    trajs = {}
+    for m in methods:
+        t0 = time.time()
+        outs, per_world = [], []
+        for w in range(bank.n_worlds):
+            keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), w), runs)
+            out, tr = m.run(env, bank, w, keys, max_steps)
+            outs.append(out)
+            per_world.append(summarize(out))
+            trajs[(m.name, w)] = (tr, out["success"] > 0, out["collision"] > 0)
+            if progress:
+                sr = per_world[-1]["SR"]["value"]
+                print(f"  {m.name:>14s}  {world_names[w][:40]:<40s} SR {sr:.2f}", flush=True)
+        res["methods"][m.name] = dict(per_world=per_world, overall=summarize(_pool(outs)),
+                                      seconds=round(time.time() - t0, 1),
+                                      source=getattr(m, "path", "planner"))
+    return res, trajs, bank
+
+
+def _fmt(d, digits=2):
+    v = d["value"]
+    if v != v:  # NaN
+        return "-"
+    lo, hi = d["ci"]
+    return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def markdown(res) -> str:
+    lines = [f"Runs per world: {res['runs']}, at most {res['max_steps']} steps (dt 0.1 s). "
+             f"95% CIs: Wilson for rates, bootstrap for times. SET = mean time to goal of "
+             f"successful runs / SR (s).", ""]
+    head = "| world | method | SR | SET (s) | time to goal (s) | collision | time-out | path (m) |"
+    lines += [head, "|" + "---|" * 8]
+    for wi, wname in enumerate(res["worlds"] + ["overall"]):
+        for name, m in res["methods"].items():
+            r = m["overall"] if wname == "overall" else m["per_world"][wi]
+            lines.append(f"| {wname} | {name} | {_fmt(r['SR'])} | {_fmt(r['SET_s'], 1)} | "
+                         f"{_fmt(r['time_to_goal_s'], 1)} | {_fmt(r['collision_rate'])} | "
+                         f"{_fmt(r['timeout_rate'])} | {_fmt(r['path_length_m'], 1)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_bars(res, out: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(res["methods"])
+    W = len(res["worlds"])
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * W + 3), 3.8))
+    width = 0.8 / max(len(names), 1)
+    for ax, key, label in ((axes[0], "SR", "success rate"), (axes[1], "SET_s", "SET (s)")):
+        for j, n in enumerate(names):
+            rows = res["methods"][n]["per_world"] + [res["methods"][n]["overall"]]
+            v = np.array([r[key]["value"] for r in rows], float)
+            lo = np.array([r[key]["ci"][0] for r in rows], float)
+            hi = np.array([r[key]["ci"][1] for r in rows], float)
+            x = np.arange(W + 1) + (j - (len(names) - 1) / 2) * width
+            ax.bar(x, np.nan_to_num(v), width, label=n,
+                   yerr=np.nan_to_num(np.stack([v - lo, hi - v])), capsize=2)
+        ax.set_xticks(range(W + 1))
+        ax.set_xticklabels([f"W{i + 1}" for i in range(W)] + ["all"])
+        ax.set_ylabel(label)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def plot_trajectories(res, trajs, bank, cfg: EnvConfig, out: str, per_method: int = 10):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(res["methods"])
+    W = bank.n_worlds
+    cols = min(W, 3)
+    rows = (W + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    S = cfg.arena_size
+    for w in range(W):
+        ax = axes[w // cols, w % cols]
+        ax.imshow(np.asarray(bank.occ[w]), origin="lower", extent=[0, S, 0, S], cmap="Greys",
+                  vmin=0, vmax=1.3)
+        p = np.asarray(bank.pairs[w, 0])
+        for j, n in enumerate(names):
+            tr, ok, col = trajs[(n, w)]
+            for i, t in enumerate(tr[:per_method]):
+                ax.plot(t[:, 0], t[:, 1], color=colors[j % len(colors)], lw=0.8, alpha=0.7,
+                        label=n if i == 0 else None, ls="-" if ok[i] else ":")
+                if col[i]:
+                    ax.plot(t[-1, 0], t[-1, 1], "x", color=colors[j % len(colors)], ms=4)
+        ax.plot(p[0], p[1], "o", color="tab:green", ms=7)
+        ax.plot(p[2], p[3], "*", color="gold", ms=13, markeredgecolor="k")
+        ax.set_title(res["worlds"][w][:45], fontsize=8)
+        ax.set_xticks([]), ax.set_yticks([]), ax.set_xlim(0, S), ax.set_ylim(0, S)
+        if w == 0:
+            ax.legend(fontsize=6, loc="lower right")
+    for w in range(W, rows * cols):
+        axes[w // cols, w % cols].axis("off")
+    fig.suptitle("trajectories (solid: success, dotted: failure, x: collision)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(res, trajs, bank, cfg, out_dir: str):
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, "results.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    with open(os.path.join(out_dir, "results.md"), "w") as f:
+        f.write(markdown(res))
+    plot_bars(res, os.path.join(out_dir, "sr_set.png"))
+    plot_trajectories(res, trajs, bank, cfg, os.path.join(out_dir, "trajectories.png"))
+    return out_dir
+
+
+def evaluate_run(run_dir: str, runs: int = 100, max_steps: int = 1000):
+    m = PolicyMethod(run_dir)
+    res, trajs, bank = evaluate([m], m.cfg.env, runs=runs, max_steps=max_steps)
+    out = write_outputs(res, trajs, bank, m.cfg.env, os.path.join(run_dir, "eval"))
+    print(f"evaluation: {os.path.join(out, 'results.md')}")
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m ctsac_jax.evaluate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs_dirs", nargs="*", metavar="RUN_DIR",
+                    help="trained runs (or their checkpoints/ folders or checkpoint steps)")
+    ap.add_argument("--planner", nargs="*", default=[], choices=PLANNER_NAMES,
+                    help="classical planners to evaluate alongside")
+    ap.add_argument("--runs", type=int, default=100, help="runs per world (paper: 100)")
+    ap.add_argument("--max-steps", type=int, default=1000, help="steps per run (paper: 1000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--map", default=None, help="evaluate on a ROS map_server YAML instead")
+    ap.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
+    ap.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"))
+    ap.add_argument("--out", default=None, help="output folder (default: eval-<time>)")
+    a = ap.parse_args(argv)
+    from ctsac_jax.policy_io import PolicyLoadError
+    from envs.maps import MapError, MapWorld
+
+    if not a.runs_dirs and not a.planner:
+        ap.error("give at least one RUN_DIR or --planner")
+    if a.runs < 1 or a.max_steps < 1:
+        ap.error("--runs and --max-steps must be positive")
+    try:
+        methods = [PolicyMethod(p) for p in a.runs_dirs] + [PlannerMethod(p) for p in a.planner]
+        cfg = methods[0].cfg.env if a.runs_dirs else EnvConfig()
+        for m in methods[1:]:
+            if hasattr(m, "cfg") and m.cfg.env.obs_size != cfg.obs_size:
+                raise PolicyLoadError(f"{m.path}: its observation differs from {methods[0].path}")
+        bank, names = None, None
+        if a.map:
+            mw = MapWorld(a.map, cfg, start=a.start, goal=a.goal)
+            cfg, bank, names = mw.cfg, mw.bank, [os.path.basename(a.map)]
+    except (PolicyLoadError, MapError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    seen = {}
+    for m in methods:  # two runs of one config would collide in the tables
+        seen[m.name] = seen.get(m.name, 0) + 1
+        if seen[m.name] > 1:
+            m.name = f"{m.name}#{seen[m.name]}"
+    res, trajs, bank = evaluate(methods, cfg, a.runs, a.max_steps, a.seed, bank, names)
+    out = write_outputs(res, trajs, bank, cfg, a.out or time.strftime("eval-%Y%m%d-%H%M%S"))
+    print(markdown(res))
+    print(f"written: {out}/results.json, results.md, sr_set.png, trajectories.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""On-device sequence replay for N parallel robots.
+
+Row k of each array holds, for every robot, one transition: the observation o_k, the action,
+reward and end flags of the step taken from it, and whether o_k opens an episode. Each
+transition is stored once; its next observation is row k+1. A sample is B windows of T+1
+consecutive rows of one robot (T transitions and their T next observations), drawn among the
+rows written so far and never across the write pointer, so every window is contiguous in time.
+Windows may span episode boundaries: the `first` flags let the networks mask them.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+
+@flax.struct.dataclass
+class Replay:
+    obs: jax.Array  # (L, N, D)
+    action: jax.Array  # (L, N, A)
+    reward: jax.Array  # (L, N)
+    term: jax.Array  # (L, N) bool: goal or collision, no bootstrap
+    trunc: jax.Array  # (L, N) bool: time-out; its successor is not stored
+    first: jax.Array  # (L, N) bool: o_k is the first observation of an episode
+    ptr: jax.Array  # next row to write
+    size: jax.Array  # rows holding data (<= L)
+
+    @property
+    def rows(self) -> int:
+        return self.obs.shape[0]
+
+    @property
+    def robots(self) -> int:
+        return self.obs.shape[1]
+
+
+def init(rows: int, robots: int, obs_dim: int, act_dim: int) -> Replay:
+    z = lambda *s, d=jnp.float32: jnp.zeros(s, d)  # noqa: E731
+    return Replay(obs=z(rows, robots, obs_dim), action=z(rows, robots, act_dim),
+                  reward=z(rows, robots), term=z(rows, robots, d=bool),
+                  trunc=z(rows, robots, d=bool), first=z(rows, robots, d=bool),
+                  ptr=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
+
+
+def add(rb: Replay, obs, action, reward, term, trunc, first) -> Replay:
+    """Writes one iteration (one transition per robot) at the pointer."""
+    p = rb.ptr
+    put = lambda buf, x: jax.lax.dynamic_update_index_in_dim(buf, x.astype(buf.dtype), p, 0)  # noqa
+    return rb.replace(obs=put(rb.obs, obs), action=put(rb.action, action),
+                      reward=put(rb.reward, reward), term=put(rb.term, term),
+                      trunc=put(rb.trunc, trunc), first=put(rb.first, first),
+                      ptr=(p + 1) % rb.rows, size=jnp.minimum(rb.size + 1, rb.rows))
+
+
+def can_sample(rb: Replay, T: int):
+    return rb.size >= T + 1
+
+
+def sample(rb: Replay, key, batch: int, T: int):
+    """B windows: obs/first (B, T+1, ...), action/reward/term/trunc (B, T, ...)."""
+    k1, k2 = jax.random.split(key)
+    robot = jax.random.randint(k1, (batch,), 0, rb.robots)
+    span = jnp.maximum(rb.size - T, 1)  # window starts among the oldest size - T rows
+    offset = jax.random.randint(k2, (batch,), 0, span)
+    start = rb.ptr - rb.size + offset
+    rows = (start[:, None] + jnp.arange(T + 1)[None, :]) % rb.rows  # (B, T+1)
+    r = robot[:, None]
+    tr = rows[:, :T]
+    return dict(obs=rb.obs[rows, r], first=rb.first[rows, r], action=rb.action[tr, r],
+                reward=rb.reward[tr, r], term=rb.term[tr, r], trunc=rb.trunc[tr, r])
+
+
+def clear(rb: Replay) -> Replay:
+    return rb.replace(size=jnp.zeros_like(rb.size))

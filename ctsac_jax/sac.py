@@ -1,0 +1,163 @@
+"""SAC as the paper writes it (III-B): actor, V, V target, twin Q (minimum), as pure functions.
+
+Losses on replayed windows of T steps (every step of a window is a transition):
+  Q_i:  1/2 (Q_i(s, a) - [r + gamma * (1 - term) * V_target(s')])^2, except at time-outs, whose
+        successor is not stored (they are masked, not treated as terminal);
+  V:    1/2 (V(s) - [min_i Q_i(s, a~) - alpha * log pi(a~|s)])^2;
+  actor: alpha * log pi(a~|s) - min_i Q_i(s, a~).
+Fusion (small models are launch-bound): V, V target, Q1, Q2 share one architecture (V reads a
+zero action) and run as one vmapped network over six (parameters, input) pairs, including the
+stop-gradient copies of Q1, Q2 that score the actor's actions; one backward pass serves all
+losses. Dropout is on in the networks being fitted and off in V target and in the Q copies that
+form the targets and the actor objective.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from ctsac_jax import networks
+from ctsac_jax.networks import segment_ids
+
+
+@flax.struct.dataclass
+class SACState:
+    actor: dict
+    critic: dict  # stacked (3, ...): V, Q1, Q2
+    v_target: dict
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    log_alpha: jax.Array
+    alpha_opt: optax.OptState
+    step: jax.Array
+
+
+def _decay_mask(min_ndim):
+    return lambda params: jax.tree.map(lambda p: p.ndim >= min_ndim, params)
+
+
+def clip_per_network(grads, max_norm, stacked: bool):
+    """Gradient-norm clipping per network (the original code clips each one to 0.5)."""
+    if not stacked:
+        return optax.clip_by_global_norm(max_norm).update(grads, optax.EmptyState())[0]
+    sq = sum(jnp.sum(g.reshape(g.shape[0], -1) ** 2, -1) for g in jax.tree.leaves(grads))
+    scale = jnp.minimum(1.0, max_norm / (jnp.sqrt(sq) + 1e-6))
+    return jax.tree.map(lambda g: g * scale.reshape((-1,) + (1,) * (g.ndim - 1)), grads)
+
+
+class SAC:
+    def __init__(self, agent_cfg, obs_dim: int, act_dim: int = 2):
+        self.cfg = a = agent_cfg
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.actor_net = networks.make_net(a, 2 * act_dim)
+        self.critic_net = networks.make_net(a, 1)
+        self.actor_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(2))
+        self.critic_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(3))
+        self.alpha_tx = optax.adam(a.lr)
+
+    # ---- parameters -----------------------------------------------------------------------
+    def init(self, key) -> SACState:
+        T, D, A = self.cfg.history, self.obs_dim, self.act_dim
+        k1, k2 = jax.random.split(key)
+        seg = jnp.zeros((1, T), jnp.int32)
+        actor = self.actor_net.init(k1, jnp.zeros((1, T, D)), seg)["params"]
+        critic = jax.vmap(lambda k: self.critic_net.init(k, jnp.zeros((1, T, D + A)), seg)[
+            "params"])(jax.random.split(k2, 3))
+        v_target = jax.tree.map(lambda p: p[0], critic)
+        log_alpha = jnp.asarray(jnp.log(max(self.cfg.alpha0, 1e-8)), jnp.float32)
+        return SACState(actor=actor, critic=critic, v_target=v_target,
+                        actor_opt=self.actor_tx.init(actor), critic_opt=self.critic_tx.init(critic),
+                        log_alpha=log_alpha, alpha_opt=self.alpha_tx.init(log_alpha),
+                        step=jnp.zeros((), jnp.int32))
+
+    # ---- acting ---------------------------------------------------------------------------
+    def policy_out(self, actor_params, obs_seq, seg, train=False, rngs=None):
+        out = self.actor_net.apply({"params": actor_params}, obs_seq, seg, train, rngs=rngs)
+        return networks.split_actor(out, self.cfg.log_std_min, self.cfg.log_std_max)
+
+    def policy_params(self, state: SACState):
+        return state.actor
+
+    def act(self, actor_params, obs_seq, first, valid, key, env_steps=0, deterministic=False):
+        """Actor Select: actions (N, A) from each robot's last T observations."""
+        mu, log_std = self.policy_out(actor_params, obs_seq, segment_ids(first, valid))
+        mu, log_std = mu[:, -1], log_std[:, -1]
+        if deterministic:
+            return jnp.tanh(mu)
+        return networks.squashed_gaussian(mu, log_std, key)[0]
+
+    # ---- learning -------------------------------------------------------------------------
+    def alpha(self, state: SACState, alpha_eq8):
+        return jnp.exp(state.log_alpha) if self.cfg.temperature == "learned" else alpha_eq8
+
+    def _losses(self, actor_p, critic_p, state: SACState, batch, key, alpha):
+        a = self.cfg
+        T = a.history
+        obs, first = batch["obs"], batch["first"]
+        seg_all = segment_ids(first)
+        S, S2 = obs[:, :T], obs[:, 1:]
+        seg, seg2 = seg_all[:, :T], seg_all[:, 1:]
+        k_act, k_drop_a, k_drop_c = jax.random.split(key, 3)
+        mu, log_std = self.policy_out(actor_p, S, seg, True, {"dropout": k_drop_a})
+        pi, logp = networks.squashed_gaussian(mu, log_std, k_act)  # (B, T, A), (B, T)
+        zero_a = jnp.zeros(S.shape[:-1] + (self.act_dim,))
+        with_a = lambda act: jnp.concatenate([S, act], -1)  # noqa: E731
+        x = jnp.stack([with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(batch["action"]),
+                       with_a(batch["action"]), with_a(pi), with_a(pi)])
+        sg = jax.lax.stop_gradient
+        pick = lambda i: jax.tree.map(lambda p: p[i], critic_p)  # noqa: E731
+        params = jax.tree.map(lambda *p: jnp.stack(p), pick(0), state.v_target, pick(1), pick(2),
+                              sg(pick(1)), sg(pick(2)))
+        segs = jnp.stack([seg, seg2, seg, seg, seg, seg])
+        train = jnp.array([True, False, True, True, False, False])
+        out = jax.vmap(lambda p, xi, si, ti, k: self.critic_net.apply(
+            {"params": p}, xi, si, ti, rngs={"dropout": k})[..., 0])(
+            params, x, segs, train, jax.random.split(k_drop_c, 6))
+        v, v_next, q1, q2, q1_pi, q2_pi = out
+        min_q_pi = jnp.minimum(q1_pi, q2_pi)
+        v_goal = sg(min_q_pi - alpha * logp)
+        loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
+        y = sg(a.reward_scale * batch["reward"] + a.gamma * (1.0 - batch["term"]) * v_next)
+        mask = 1.0 - batch["trunc"].astype(jnp.float32)
+        loss_q = 0.5 * jnp.sum(mask * ((q1 - y) ** 2 + (q2 - y) ** 2)) / jnp.maximum(mask.sum(), 1)
+        loss_pi = jnp.mean(alpha * logp - min_q_pi)
+        aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),
+                   q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))
+        return loss_v + loss_q + loss_pi, aux
+
+    @functools.partial(jax.jit, static_argnums=0)
+    def update(self, state: SACState, batch, key, alpha_eq8):
+        a = self.cfg
+        alpha = self.alpha(state, alpha_eq8)
+        batch = dict(batch, term=batch["term"].astype(jnp.float32))
+        (_, aux), (g_actor, g_critic) = jax.value_and_grad(self._losses, argnums=(0, 1),
+                                                           has_aux=True)(
+            state.actor, state.critic, state, batch, key, alpha)
+        g_actor = clip_per_network(g_actor, a.grad_clip, stacked=False)
+        g_critic = clip_per_network(g_critic, a.grad_clip, stacked=True)
+        upd, critic_opt = self.critic_tx.update(g_critic, state.critic_opt, state.critic)
+        critic = optax.apply_updates(state.critic, upd)
+        upd, actor_opt_new = self.actor_tx.update(g_actor, state.actor_opt, state.actor)
+        actor_new = optax.apply_updates(state.actor, upd)
+        do_pi = (state.step % a.policy_every) == 0
+        pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(do_pi, n, o), new, old)  # noqa
+        actor, actor_opt = pick(actor_new, state.actor), pick(actor_opt_new, state.actor_opt)
+        do_t = (state.step % a.target_every) == 0
+        v_now = jax.tree.map(lambda p: p[0], critic)
+        v_target = jax.tree.map(lambda t, v: jnp.where(do_t, (1 - a.tau) * t + a.tau * v, t),
+                                state.v_target, v_now)
+        log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
+        if a.temperature == "learned":
+            g = -(aux["logp"] + a.target_entropy)
+            upd, alpha_opt = self.alpha_tx.update(g, state.alpha_opt, log_alpha)
+            log_alpha = optax.apply_updates(log_alpha, upd)
+        aux = dict(aux, alpha=alpha)
+        aux.pop("logp")
+        return state.replace(actor=actor, critic=critic, v_target=v_target, actor_opt=actor_opt,
+                             critic_opt=critic_opt, log_alpha=log_alpha, alpha_opt=alpha_opt,
+                             step=state.step + 1), aux

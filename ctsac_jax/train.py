@@ -1,0 +1,197 @@
+"""`python -m ctsac_jax.train [--config configs/NAME.py] [section.field=value ...]`
+
+With no arguments it trains the default configuration, which sizes itself to the backend
+(configs/default.py: a small CPU run that learns level 1 in minutes, or compact CTSAC on
+thousands of robots on a GPU). A run folder under train.run_dir holds config.json,
+metrics.jsonl, TensorBoard events, curves.png, summary.json and orbax checkpoints;
+`--resume RUN_DIR` continues a run exactly where its last checkpoint left it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import jax
+import numpy as np
+
+from ctsac_jax import config as config_mod
+from ctsac_jax.checkpoint import Checkpointer
+from ctsac_jax.config import Config, ConfigError
+from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
+
+
+class NonFiniteLoss(RuntimeError):
+    pass
+
+
+def _new_run_dir(cfg: Config) -> str:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}")
+    n = 1
+    while os.path.exists(d):
+        n += 1
+        d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}-{n}")
+    os.makedirs(d)
+    return d
+
+
+def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bool = False):
+    """Trains; returns the summary dict (also written to RUN_DIR/summary.json)."""
+    from ctsac_jax.trainer import Trainer, bank_key
+    from envs.worlds import build_bank
+
+    config_mod.validate(cfg)
+    t_start = time.time()
+    if run_dir is None:
+        run_dir = _new_run_dir(cfg)
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(config_mod.to_dict(cfg), f, indent=1)
+    say = print if not quiet else (lambda *a, **k: None)
+    say(f"run folder: {run_dir}")
+    say(f"backend: {jax.default_backend()} ({jax.devices()[0].device_kind}); "
+        f"{cfg.train.num_envs} robots, {cfg.agent.network} embed {cfg.agent.embed}, "
+        f"curriculum {cfg.curriculum.mode}")
+    t = time.time()
+    trainer = Trainer(cfg)
+    say(f"world bank: {trainer.bank.n_worlds} worlds in {time.time() - t:.1f} s")
+    ckpt = Checkpointer(run_dir)
+    ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
+    progress = dict(chunks=0, elapsed_s=0.0, stage_times=[], refresh=0)
+    if resume:
+        ts, progress, step = ckpt.restore(ts)
+        if progress.get("refresh", 0):
+            trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
+        say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")
+    chunk = trainer.jit_chunk()
+    t = time.time()
+    compiled = chunk.lower(ts, trainer.bank).compile()
+    compile_s = time.time() - t
+    say(f"compiled the training chunk in {compile_s:.1f} s")
+    log = RunLog(run_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet)
+    stage_times = progress["stage_times"]
+    prev_stage = int(ts.cur.stage)
+    if not stage_times:
+        stage_times.append(dict(stage=prev_stage, env_steps=int(ts.env_steps), time_s=0.0))
+    elapsed0 = progress["elapsed_s"]
+    t_loop = time.time()
+    status, last_good = "budget", progress["chunks"]
+
+    def save(ts_, chunks):
+        prog = dict(chunks=chunks, elapsed_s=elapsed0 + time.time() - t_loop,
+                    stage_times=stage_times, refresh=progress["refresh"])
+        ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.policy_params(ts_.agent)))
+
+    try:
+        while True:
+            t_chunk = time.time()
+            ts, st = compiled(ts, trainer.bank)
+            st = jax.device_get(st)
+            dt = time.time() - t_chunk
+            progress["chunks"] += 1
+            elapsed = elapsed0 + time.time() - t_loop
+            rec = chunk_record(st, int(ts.env_steps), int(ts.updates), elapsed, trainer.loss_keys)
+            bad = [k for k in trainer.loss_keys if rec[k] is not None and not math.isfinite(rec[k])]
+            if bad:
+                raise NonFiniteLoss(
+                    f"non-finite {', '.join(bad)} at {rec['env_steps']:,} env steps; training "
+                    f"stopped; the last good checkpoint is {ckpt.latest()} in {ckpt.dir}")
+            log.write(rec, trainer.steps_per_chunk() / dt)
+            if rec["stage"] != prev_stage:
+                stage_times.append(dict(stage=rec["stage"], env_steps=rec["env_steps"],
+                                        time_s=round(elapsed, 1)))
+                log.message(f"stage {prev_stage} -> {rec['stage']} at {rec['env_steps']:,} env "
+                            f"steps, {elapsed / 60:.1f} min")
+                prev_stage = rec["stage"]
+            if progress["chunks"] % cfg.train.checkpoint_every == 0:
+                save(ts, progress["chunks"])
+                last_good = progress["chunks"]
+            if st["finished"] > 0:
+                status = "curriculum complete"
+                break
+            if rec["env_steps"] >= cfg.train.total_env_steps:
+                break
+            if cfg.train.max_minutes and (time.time() - t_start) / 60 >= cfg.train.max_minutes:
+                status = "time budget"
+                break
+            r = cfg.train.bank_refresh_chunks
+            if r and progress["chunks"] % r == 0:
+                progress["refresh"] += 1
+                trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
+    except NonFiniteLoss as e:
+        log.close()
+        ckpt.close()
+        raise SystemExit(f"error: {e}")
+    except KeyboardInterrupt:
+        status = "interrupted"
+    log.close()
+    if last_good != progress["chunks"]:
+        save(ts, progress["chunks"])
+    ckpt.close()
+    wall = time.time() - t_start
+    recs = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    lvl1 = [r["level1/success"] for r in recs if "level1/success" in r]
+    summary = dict(
+        status=status, run_dir=run_dir, backend=jax.default_backend(),
+        device=jax.devices()[0].device_kind, env_steps=int(ts.env_steps),
+        updates=int(ts.updates), final_stage=int(ts.cur.stage),
+        curriculum_finished=bool(ts.cur.finished), window_success_rate=rec["window_success_rate"],
+        wall_clock_s=round(wall, 1), compile_s=round(compile_s, 1),
+        train_loop_s=round(elapsed0 + time.time() - t_loop, 1),
+        env_steps_per_s=round(int(ts.env_steps) / max(time.time() - t_loop + elapsed0, 1e-9)),
+        stage_times=stage_times,
+        level1_success_first_last=[lvl1[0], lvl1[-1]] if lvl1 else None)
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    png = plot_curves(run_dir)
+    say(f"{status}: {summary['env_steps']:,} env steps, {summary['updates']:,} updates, stage "
+        f"{summary['final_stage']}, window success {summary['window_success_rate']:.2f}, "
+        f"{wall / 60:.1f} min")
+    say(f"curves: {png}\nsummary: {os.path.join(run_dir, 'summary.json')}\n"
+        f"checkpoints: {ckpt.dir}")
+    if cfg.train.eval_episodes:
+        from ctsac_jax.evaluate import evaluate_run
+
+        evaluate_run(run_dir, runs=cfg.train.eval_episodes)
+    return summary
+
+
+def parse(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m ctsac_jax.train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default=None,
+                    help="configs/NAME.py (default: configs/default.py, sized to the backend)")
+    ap.add_argument("--resume", metavar="RUN_DIR", default=None,
+                    help="continue the run in RUN_DIR from its last checkpoint")
+    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("overrides", nargs="*", help="section.field=value, e.g. train.num_envs=512")
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    a = parse(argv)
+    try:
+        if a.resume:
+            path = os.path.join(a.resume, "config.json")
+            if not os.path.isfile(path):
+                raise ConfigError(f"--resume {a.resume}: no config.json (not a run folder)")
+            cfg = config_mod.from_dict(json.load(open(path)))
+            if not os.path.isdir(os.path.join(a.resume, "checkpoints")):
+                raise ConfigError(f"--resume {a.resume}: no checkpoints to resume from")
+        else:
+            cfg = config_mod.load(a.config or "default")
+        cfg = config_mod.validate(config_mod.apply_overrides(cfg, a.overrides))
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    run(cfg, run_dir=a.resume, resume=bool(a.resume), quiet=a.quiet)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,212 @@
+"""The jitted collect-and-learn loop: all robots act, step, store, the curriculum counts their
+episodes, and the agent learns, inside `lax.scan` under `jit`.
+
+One round = `update_every` environment iterations (every robot steps once per iteration)
+followed by `grad_steps` gradient updates; a chunk is `chunk_rounds` rounds. `make_train`
+returns a pure `train(key)` (for jit/vmap over seeds); the command line drives `init` and
+`chunk` from the host, which only logs and checkpoints between chunks.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from ctsac_jax import curriculum as cur_mod
+from ctsac_jax import replay as rb_mod
+from ctsac_jax.config import Config
+from ctsac_jax.sac import SAC
+from ctsac_jax.td3 import TD3
+from envs.nav_env import NavEnv
+from envs.reward import TERMS
+from envs.worlds import WorldBank, build_bank
+
+LOSS_KEYS = {"sac": ("loss_v", "loss_q", "loss_pi", "entropy", "q", "v", "alpha"),
+             "td3": ("loss_q", "loss_pi", "q")}
+
+
+@flax.struct.dataclass
+class TrainState:
+    agent: object
+    env: object  # batched brax State
+    hist_obs: jax.Array  # (N, T, D) each robot's last T observations, newest last
+    hist_first: jax.Array  # (N, T) bool
+    hist_valid: jax.Array  # (N, T) bool, False before the first observation ever
+    replay: rb_mod.Replay
+    cur: cur_mod.Curriculum
+    ep_stage: jax.Array  # (N,) stage whose level distribution drew the running episode
+    key: jax.Array
+    iteration: jax.Array
+    env_steps: jax.Array
+    updates: jax.Array
+
+
+def make_agent(cfg: Config, obs_dim: int):
+    return (TD3 if cfg.agent.algo == "td3" else SAC)(cfg.agent, obs_dim)
+
+
+def bank_key(cfg: Config, refresh: int = 0):
+    return jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 1000 + refresh)
+
+
+class Trainer:
+    def __init__(self, cfg: Config, bank: WorldBank | None = None):
+        self.cfg = cfg
+        self.bank = bank if bank is not None else build_bank(bank_key(cfg), cfg.env)
+        self.env = NavEnv(cfg.env, self.bank)
+        self.agent = make_agent(cfg, cfg.env.obs_size)
+        self.N = cfg.train.num_envs
+        self.T = cfg.agent.history
+        self.L = cfg.env.n_levels
+        self.rows = cfg.train.replay_capacity // self.N
+        self.loss_keys = LOSS_KEYS[cfg.agent.algo]
+
+    # ---- state ----------------------------------------------------------------------------
+    def init(self, key, bank: WorldBank | None = None) -> TrainState:
+        bank = self.bank if bank is None else bank
+        c, N, T, D = self.cfg, self.N, self.T, self.cfg.env.obs_size
+        k_agent, k_env, key = jax.random.split(key, 3)
+        cur = cur_mod.init(c.curriculum, self.L)
+        probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
+        env = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))(
+            bank, jax.random.split(k_env, N), probs)
+        last = jnp.arange(T) == T - 1
+        z = jnp.zeros((), jnp.int32)
+        ts = TrainState(
+            agent=jax.jit(self.agent.init)(k_agent), env=env,
+            hist_obs=jnp.zeros((N, T, D)).at[:, -1].set(env.obs),
+            hist_first=jnp.broadcast_to(last, (N, T)), hist_valid=jnp.broadcast_to(last, (N, T)),
+            replay=rb_mod.init(self.rows, N, D, 2), cur=cur,
+            ep_stage=jnp.full((N,), cur.stage, jnp.int32), key=key, iteration=z, env_steps=z,
+            updates=z)
+        # Distinct buffers for every leaf (targets start as copies): the chunk donates them all.
+        return jax.tree.map(jnp.copy, ts)
+
+    def zero_stats(self):
+        f = lambda *s: jnp.zeros(s, jnp.float32)  # noqa: E731
+        st = {k: f() for k in ("episodes", "success", "collision", "timeout", "ep_return",
+                               "ep_length", "time_to_goal", "steps", "n_updates")}
+        st.update(level_episodes=f(self.L), level_success=f(self.L))
+        st.update({f"r_{k}": f() for k in TERMS})
+        st.update({k: f() for k in self.loss_keys})
+        return st
+
+    # ---- one environment iteration ----------------------------------------------------------
+    def _env_iter(self, bank, carry, key):
+        ts, st = carry
+        c, N = self.cfg, self.N
+        k_act, k_rand = jax.random.split(key)
+        warm = ts.replay.size * N < c.train.learning_starts
+        act = self.agent.act(self.agent.policy_params(ts.agent), ts.hist_obs, ts.hist_first,
+                             ts.hist_valid, k_act, ts.env_steps)
+        act = jnp.where(warm, jax.random.uniform(k_rand, act.shape, minval=-1, maxval=1), act)
+        prev = ts.env
+        nxt = jax.vmap(self.env.step_with, in_axes=(None, 0, 0))(bank, prev, act)
+        done = nxt.done > 0
+        trunc = nxt.info["truncation"] > 0
+        replay = rb_mod.add(ts.replay, prev.obs, act, nxt.reward, done & ~trunc, trunc,
+                            prev.info["first"] > 0)
+        first = nxt.info["first"] > 0
+        roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
+        m = nxt.metrics
+        success = m["success"] > 0
+        cur, switched = cur_mod.update(ts.cur, done, success, ts.ep_stage == ts.cur.stage,
+                                       c.curriculum, self.L)
+        probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
+        nxt = nxt.replace(info=dict(nxt.info, level_probs=jnp.broadcast_to(probs, (N, self.L))))
+        if c.curriculum.clear_replay_on_switch:
+            replay = replay.replace(size=jnp.where(switched, 0, replay.size))
+        df = done.astype(jnp.float32)
+        lvl = jax.nn.one_hot(m["level"].astype(jnp.int32), self.L) * df[:, None]
+        st = dict(st)
+        st["episodes"] += df.sum()
+        for k in ("success", "collision", "timeout"):
+            st[k] += (m[k] * df).sum()
+        st["ep_return"] += (m["episode_return"] * df).sum()
+        st["ep_length"] += (m["episode_length"] * df).sum()
+        st["time_to_goal"] += (m["time_to_goal"] * df).sum()
+        st["level_episodes"] += lvl.sum(0)
+        st["level_success"] += (lvl * success[:, None]).sum(0)
+        st["steps"] += N
+        for k in TERMS:
+            st[f"r_{k}"] += m[k].sum()
+        ts = ts.replace(env=nxt, replay=replay, cur=cur,
+                        hist_obs=roll(ts.hist_obs, nxt.obs), hist_first=roll(ts.hist_first, first),
+                        hist_valid=roll(ts.hist_valid, jnp.ones((N,), bool)),
+                        ep_stage=jnp.where(done, ts.cur.stage, ts.ep_stage),
+                        iteration=ts.iteration + 1, env_steps=ts.env_steps + N)
+        return (ts, st), None
+
+    # ---- one round: update_every iterations, then grad_steps updates ------------------------
+    def _round(self, bank, carry, key):
+        c = self.cfg
+        k_env, k_upd = jax.random.split(key)
+        carry, _ = jax.lax.scan(lambda cr, k: self._env_iter(bank, cr, k), carry,
+                                jax.random.split(k_env, c.train.update_every))
+        ts, st = carry
+        if c.train.grad_steps == 0:
+            return (ts, st), None
+        ready = (ts.replay.size * self.N >= c.train.learning_starts) & rb_mod.can_sample(
+            ts.replay, self.T)
+        alpha = cur_mod.temperature(ts.cur, c.agent.alpha0, c.agent.alpha_decay)
+
+        def learn(agent_state):
+            def one(a_state, k):
+                k1, k2 = jax.random.split(k)
+                batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, self.T)
+                a_state, aux = self.agent.update(a_state, batch, k2, alpha)
+                return a_state, {kk: aux[kk] for kk in self.loss_keys}
+
+            agent_state, aux = jax.lax.scan(one, agent_state,
+                                            jax.random.split(k_upd, c.train.grad_steps))
+            return agent_state, {k: v.sum() for k, v in aux.items()}, jnp.float32(
+                c.train.grad_steps)
+
+        def skip(agent_state):
+            return agent_state, {k: jnp.zeros((), jnp.float32) for k in self.loss_keys}, \
+                jnp.float32(0.0)
+
+        agent_state, losses, n = jax.lax.cond(ready, learn, skip, ts.agent)
+        st = dict(st)
+        for k, v in losses.items():
+            st[k] += v
+        st["n_updates"] += n
+        ts = ts.replace(agent=agent_state, updates=ts.updates + n.astype(jnp.int32))
+        return (ts, st), None
+
+    def chunk(self, ts: TrainState, bank: WorldBank):
+        """chunk_rounds rounds; returns the new state and sums of this chunk's statistics."""
+        key, sub = jax.random.split(ts.key)
+        ts = ts.replace(key=key)
+        (ts, st), _ = jax.lax.scan(lambda cr, k: self._round(bank, cr, k), (ts, self.zero_stats()),
+                                   jax.random.split(sub, self.cfg.train.chunk_rounds))
+        st = dict(st, stage=ts.cur.stage.astype(jnp.float32),
+                  success_rate=cur_mod.success_rate(ts.cur), window=ts.cur.count.astype(
+                      jnp.float32), finished=ts.cur.finished.astype(jnp.float32),
+                  n_e=ts.cur.n_e.astype(jnp.float32),
+                  alpha_eq8=cur_mod.temperature(ts.cur, self.cfg.agent.alpha0,
+                                                self.cfg.agent.alpha_decay),
+                  replay_rows=ts.replay.size.astype(jnp.float32))
+        return ts, st
+
+    def steps_per_chunk(self) -> int:
+        t = self.cfg.train
+        return self.N * t.update_every * t.chunk_rounds
+
+    def jit_chunk(self):
+        return jax.jit(self.chunk, donate_argnums=(0,))
+
+
+def make_train(cfg: Config, bank: WorldBank | None = None):
+    """A pure train(key) -> (final TrainState, per-chunk statistics) that can be jitted and
+    vmapped over seeds. It runs total_env_steps (rounded to whole chunks), without the host."""
+    trainer = Trainer(cfg, bank)
+    n_chunks = max(1, cfg.train.total_env_steps // trainer.steps_per_chunk())
+
+    def train(key):
+        ts = trainer.init(key)
+        return jax.lax.scan(lambda s, _: trainer.chunk(s, trainer.bank), ts, None,
+                            length=n_chunks)
+
+    return train
