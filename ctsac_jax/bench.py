@@ -219,7 +219,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
 
             def many(st, k):
                 def body(s, kk):
-                    return c(s, batch, kk, 1.0)[0], None
+                    return sac.update(s, batch, kk, 1.0)[0], None
                 return jax.lax.scan(body, st, jax.random.split(k, reps))[0]
 
             f = jax.jit(many)
@@ -251,19 +251,31 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
 
 
 def bench_latency(sizes=(("compact", 128), ("paper", 1024)), reps=200):
-    from ctsac_jax.export_to_torch import build_torch_policy_from_jax
+    """Batch-1 decision time of the exported torch policy on a CPU: raw 360-beam scan ->
+    clustering and normalisation -> history of T states -> actor -> (v, w), one torch thread
+    (a robot's control loop; more threads only add spin-up cost at batch 1)."""
+    import os
+
+    import torch
+
     from ctsac_jax.config import AgentConfig
+    from ctsac_jax.export_to_torch import build_torch_policy_from_jax
     from ctsac_jax.sac import SAC
 
+    threads = 1
     rows = []
     for name, E in sizes:
         a = AgentConfig(embed=E)
         sac = SAC(a, 36)
-        params = sac.init(jax.random.PRNGKey(0)).actor
+        T = a.history
+        # The actor alone: SAC.init would also build the critics and optimisers (slow on a CPU).
+        params = jax.jit(sac.actor_net.init)(jax.random.PRNGKey(0), jnp.zeros((1, T, 36)),
+                                             jnp.zeros((1, T), jnp.int32))["params"]
         pol = build_torch_policy_from_jax(a, params)
-        lat = pol.benchmark(reps=reps)
-        rows.append(dict(size=name, embed=E, **lat))
-    return dict(device="cpu (torch)", latency=rows)
+        lat = pol.benchmark(reps=reps, threads=threads)
+        rows.append(dict(size=name, embed=E, history=T, **lat))
+    return dict(device=f"cpu (torch {torch.__version__}, {threads} thread, "
+                       f"{os.cpu_count()} cores)", latency=rows)
 
 
 def _print(res):

@@ -62,13 +62,15 @@ def rollout_policy(env: NavEnv, bank, world: int, agent, params, keys, max_steps
             done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), st, nxt)
         roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
         hist = (roll(ho, st.obs), roll(hf, jnp.zeros((R,), bool)), roll(hv, jnp.ones((R,), bool)))
-        return (st, hist, done | new, out), st.pipeline_state.robot.pos
+        rb = st.pipeline_state.robot
+        return (st, hist, done | new, out), jnp.stack([rb.x, rb.y], -1)
 
     f = jax.jit(lambda c, ks: jax.lax.scan(body, c, ks))
     (st, _, done, out), traj = f((st, hist, jnp.zeros((R,), bool), out0),
                                  jax.random.split(keys[0], max_steps))
     out = {k: np.asarray(v) for k, v in out.items()}
-    start = np.asarray(jax.vmap(reset)(keys).pipeline_state.robot.pos)
+    rb0 = jax.vmap(reset)(keys).pipeline_state.robot
+    start = np.stack([np.asarray(rb0.x), np.asarray(rb0.y)], -1)
     traj = np.concatenate([start[None], np.asarray(traj)], 0).transpose(1, 0, 2)  # (R, T+1, 2)
     lengths = np.where(out["steps"] > 0, out["steps"], max_steps).astype(int)
     return out, [traj[i, : lengths[i] + 1] for i in range(R)]

@@ -39,7 +39,7 @@ class LevelSpec:
 
 
 LEVELS = (
-    LevelSpec("open room, few obstacles", boxes=(2, 5), pair_dist=(2.0, 7.0)),
+    LevelSpec("open room, few obstacles", boxes=(2, 5), pair_dist=(1.5, 5.0)),
     LevelSpec("obstacles of various sizes", boxes=(6, 12), box_half=(0.15, 1.2), discs=(3, 6),
               disc_radius=(0.2, 0.9), pair_dist=(3.0, 10.0)),
     LevelSpec("narrow passages", boxes=(3, 8), walls=2, second_gap=0.5, pair_dist=(4.0, 14.0)),

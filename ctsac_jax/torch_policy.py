@@ -1,0 +1,532 @@
+"""The trained CTSAC policy in plain PyTorch, for a robot: no JAX needed (torch and numpy only).
+
+    from ctsac_jax.torch_policy import load_policy
+    policy = load_policy("policy.pt")          # written by `ctsac-export RUN_DIR --out policy.pt`
+    policy.reset()                             # a new goal: forget the history
+    v, w = policy.act(ranges, angles, v_odom, w_odom, goal=(gx, gy))
+
+Inputs, as a LaserScan and odometry give them:
+  ranges   (n,) metres, any beam count and order; inf, NaN or <= 0 mean "no return"
+  angles   (n,) radians in the robot frame, counter-clockwise, 0 = heading (any 2*pi offset)
+  v, w     measured linear (m/s) and angular (rad/s) velocity
+  goal     (x, y) in the robot frame (x ahead, y left), metres; or goal_dist= and goal_angle=
+Output: the command (v, w) with v in [0, v_max], w in [-w_max, w_max].
+
+The state is built exactly as the simulator builds it (envs/nav_env.py, envs/lidar.py):
+  [segment minima / max_range (d values, direction-aware segments of eq. 1, or uniform),
+   v / v_max, w / w_max, min(d_goal / goal_dist_scale, 3), angle to goal / pi]
+and the policy reads the robot's last T states of the current goal (padding before the first).
+
+Module layout (mirrors ctsac_jax/networks.py; eval mode, so no dropout anywhere):
+  TransformerActor  CTSAC / TSAC actor: embed, sinusoidal positions, encoder and decoder
+                    blocks (post-LayerNorm), running mean over visible steps + embedding, heads
+  MLPActor          CSAC actor (per-step MLP -> mu, log_std)
+  TD3Actor          TD3 actor (per-step MLP, action tanh(out); deterministic: log_std = -inf)
+  ScanPolicy        an actor + the LiDAR preprocessing + the history: what TorchScript saves,
+                    with methods reset(), state(...), step(...) callable from C++
+  NavPolicy         the Python front end: checks inputs, accepts goal formats, returns floats
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import List, Tuple
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+FORMAT = "ctsac-jax-torch-policy"
+VERSION = 1
+ARCHITECTURES = ("transformer", "mlp", "td3")
+LN_EPS = 1e-6  # flax.linen.LayerNorm's default (torch's is 1e-5)
+
+
+class PolicyFileError(ValueError):
+    """A policy file is missing, damaged or of another kind; the message says which, in one line."""
+
+
+# ---- LiDAR geometry (the same numbers as envs/lidar.py, which needs JAX to import) -----------
+def segment_spans(d: int, mode: str = "direction") -> np.ndarray:
+    """Angular span of each of the d segments (paper eq. 1, or uniform); they sum to 2*pi."""
+    if mode == "uniform":
+        return np.full(d, 2 * np.pi / d)
+    if mode != "direction":
+        raise ValueError(f"segmentation must be 'direction' or 'uniform', got {mode!r}")
+    if d % 4:
+        raise ValueError(f"eq. 1 needs the segment count divisible by 4, got {d}")
+    narrow = 4 * np.pi / (3 * d - 4)
+    wide = 4 * np.pi * (3 * d - 8) / (d * (3 * d - 4))
+    return np.array([narrow] * (3 * d // 4) + [wide] * (d - 3 * d // 4))
+
+
+def segment_edges(d: int, mode: str = "direction") -> np.ndarray:
+    """d+1 edge angles; the front block (or segment 0 when uniform) is centred on the heading."""
+    spans = segment_spans(d, mode)
+    start = -spans[0] / 2 if mode == "uniform" else -spans[: 3 * d // 4].sum() / 2
+    return start + np.concatenate([[0.0], np.cumsum(spans)])
+
+
+def beam_angles(n_beams: int) -> np.ndarray:
+    """The simulated LiDAR's beam angles (envs.lidar.beam_angles)."""
+    return -np.pi + (np.arange(n_beams) + 0.5) * (2 * np.pi / n_beams)
+
+
+def scan_angles(angle_min: float, angle_increment: float, n: int) -> np.ndarray:
+    """Beam angles of a ROS LaserScan (add the sensor's yaw if it is not mounted facing ahead)."""
+    return angle_min + angle_increment * np.arange(n, dtype=np.float64)
+
+
+def sinusoid(T: int, E: int) -> Tensor:
+    """Positional encoding of networks.sinusoid (computed in float64, stored as float32)."""
+    pos = np.arange(T)[:, None]
+    div = np.exp(np.arange(0, E, 2) * (-math.log(10000.0) / E))
+    pe = np.zeros((T, E), np.float32)
+    pe[:, 0::2] = np.sin(pos * div)
+    pe[:, 1::2] = np.cos(pos * div)[:, : E // 2]
+    return torch.from_numpy(pe)
+
+
+# ---- masks (networks.segment_ids / visibility) --------------------------------------------
+def segment_ids(first: Tensor, valid: Tensor) -> Tensor:
+    """Episode id per step from 'first step of an episode' flags (B, T); padding (not valid)
+    gets a unique negative id so that only it sees itself."""
+    seg = torch.cumsum(first.to(torch.long), dim=-1)
+    pad = -1 - torch.arange(first.shape[-1], device=first.device)
+    return torch.where(valid, seg, pad)
+
+
+def visibility(seg: Tensor) -> Tensor:
+    """(B, T, T) bool: step t sees step k iff k <= t and both belong to the same episode."""
+    T = seg.shape[-1]
+    causal = torch.tril(torch.ones(T, T, dtype=torch.bool, device=seg.device))
+    return causal & (seg.unsqueeze(-1) == seg.unsqueeze(-2))
+
+
+# ---- networks ------------------------------------------------------------------------------
+def _attend(q: Tensor, k: Tensor, v: Tensor, vis: Tensor) -> Tensor:
+    """q, k, v (B, T, H, dh) -> (B, T, H*dh); attention over the time axis, masked by vis."""
+    B, T, H, dh = q.shape
+    logits = torch.einsum("bthd,bkhd->bhtk", q, k) / math.sqrt(dh)
+    logits = logits.masked_fill(~vis.unsqueeze(1), -1e30)
+    w = torch.softmax(logits, dim=-1)
+    return torch.einsum("bhtk,bkhd->bthd", w, v).reshape(B, T, H * dh)
+
+
+class SelfAttention(nn.Module):
+    def __init__(self, embed: int, heads: int):
+        super().__init__()
+        self.heads, self.dh = heads, embed // heads
+        self.qkv = nn.Linear(embed, 3 * embed)  # flax DenseGeneral (E, 3, H, dh), flattened
+        self.out = nn.Linear(embed, embed)  # flax DenseGeneral (H, dh, E), flattened
+
+    def forward(self, x: Tensor, vis: Tensor) -> Tensor:
+        B, T = x.shape[0], x.shape[1]
+        qkv = self.qkv(x).reshape(B, T, 3, self.heads, self.dh)
+        return self.out(_attend(qkv[:, :, 0], qkv[:, :, 2], qkv[:, :, 1], vis))
+
+
+class CrossAttention(nn.Module):
+    def __init__(self, embed: int, heads: int):
+        super().__init__()
+        self.heads, self.dh = heads, embed // heads
+        self.q = nn.Linear(embed, embed)
+        self.kv = nn.Linear(embed, 2 * embed)
+        self.out = nn.Linear(embed, embed)
+
+    def forward(self, x: Tensor, memory: Tensor, vis: Tensor) -> Tensor:
+        B, T = x.shape[0], x.shape[1]
+        q = self.q(x).reshape(B, T, self.heads, self.dh)
+        kv = self.kv(memory).reshape(B, T, 2, self.heads, self.dh)
+        return self.out(_attend(q, kv[:, :, 0], kv[:, :, 1], vis))
+
+
+class EncoderBlock(nn.Module):
+    """Post-LayerNorm block (networks.Block with cross=False)."""
+
+    def __init__(self, embed: int, heads: int, ff_mult: int):
+        super().__init__()
+        self.self_att = SelfAttention(embed, heads)
+        self.ln_self = nn.LayerNorm(embed, eps=LN_EPS)
+        self.ff1 = nn.Linear(embed, ff_mult * embed)
+        self.ff2 = nn.Linear(ff_mult * embed, embed)
+        self.ln_ff = nn.LayerNorm(embed, eps=LN_EPS)
+
+    def forward(self, x: Tensor, vis: Tensor) -> Tensor:
+        x = self.ln_self(x + self.self_att(x, vis))
+        return self.ln_ff(x + self.ff2(torch.relu(self.ff1(x))))
+
+
+class DecoderBlock(nn.Module):
+    """Post-LayerNorm block with cross-attention to the encoder output (cross=True)."""
+
+    def __init__(self, embed: int, heads: int, ff_mult: int):
+        super().__init__()
+        self.self_att = SelfAttention(embed, heads)
+        self.ln_self = nn.LayerNorm(embed, eps=LN_EPS)
+        self.cross_att = CrossAttention(embed, heads)
+        self.ln_cross = nn.LayerNorm(embed, eps=LN_EPS)
+        self.ff1 = nn.Linear(embed, ff_mult * embed)
+        self.ff2 = nn.Linear(ff_mult * embed, embed)
+        self.ln_ff = nn.LayerNorm(embed, eps=LN_EPS)
+
+    def forward(self, x: Tensor, memory: Tensor, vis: Tensor) -> Tensor:
+        x = self.ln_self(x + self.self_att(x, vis))
+        x = self.ln_cross(x + self.cross_att(x, memory, vis))
+        return self.ln_ff(x + self.ff2(torch.relu(self.ff1(x))))
+
+
+class TransformerActor(nn.Module):
+    """networks.TransformerNet(out=2*A) + split_actor: (B, T, D), seg (B, T) -> mu, log_std
+    (B, T, A) for every step; acting reads the last step."""
+
+    def __init__(self, obs_dim: int, history: int, embed: int, heads: int, enc_layers: int,
+                 dec_layers: int, ff_mult: int, log_std_min: float, log_std_max: float,
+                 act_dim: int = 2):
+        super().__init__()
+        self.embed = nn.Linear(obs_dim, embed)
+        self.register_buffer("pos", sinusoid(history, embed), persistent=False)
+        self.enc = nn.ModuleList([EncoderBlock(embed, heads, ff_mult) for _ in range(enc_layers)])
+        self.dec = nn.ModuleList([DecoderBlock(embed, heads, ff_mult) for _ in range(dec_layers)])
+        self.head1 = nn.Linear(2 * embed, embed)
+        self.head2 = nn.Linear(embed, 2 * act_dim)
+        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
+
+    def forward(self, obs: Tensor, seg: Tensor) -> Tuple[Tensor, Tensor]:
+        vis = visibility(seg)
+        h = self.embed(obs) + self.pos[: obs.shape[1]]
+        e = h  # source = target = the embedded input, as the original code
+        for blk in self.enc:
+            e = blk(e, vis)
+        d = h
+        for blk in self.dec:
+            d = blk(d, e, vis)
+        w = vis.to(d.dtype)
+        mean = torch.matmul(w / w.sum(-1, keepdim=True), d)  # causal running mean of visible
+        f = torch.relu(self.head1(torch.cat([mean, h], -1)))
+        mu, log_std = self.head2(f).chunk(2, dim=-1)
+        return mu, torch.clamp(log_std, self.log_std_min, self.log_std_max)
+
+
+class MLP(nn.Module):
+    """networks.MLPNet: relu hidden layers, linear output, per step."""
+
+    def __init__(self, obs_dim: int, hidden: List[int], out: int):
+        super().__init__()
+        widths = [obs_dim] + list(hidden)
+        self.fc = nn.ModuleList([nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:])])
+        self.out = nn.Linear(widths[-1], out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        for layer in self.fc:
+            x = torch.relu(layer(x))
+        return self.out(x)
+
+
+class MLPActor(nn.Module):
+    """CSAC actor: per-step MLP -> mu, log_std (seg is accepted and ignored)."""
+
+    def __init__(self, obs_dim: int, hidden: List[int], log_std_min: float, log_std_max: float,
+                 act_dim: int = 2):
+        super().__init__()
+        self.net = MLP(obs_dim, hidden, 2 * act_dim)
+        self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
+
+    def forward(self, obs: Tensor, seg: Tensor) -> Tuple[Tensor, Tensor]:
+        mu, log_std = self.net(obs).chunk(2, dim=-1)
+        return mu, torch.clamp(log_std, self.log_std_min, self.log_std_max)
+
+
+class TD3Actor(nn.Module):
+    """TD3 actor: action = tanh(MLP(obs)) per step. Returned as mu (pre-tanh) with log_std =
+    -inf, i.e. std 0, so that every actor means 'action = tanh(mu + std * eps)'."""
+
+    def __init__(self, obs_dim: int, hidden: List[int], act_dim: int = 2):
+        super().__init__()
+        self.net = MLP(obs_dim, hidden, act_dim)
+
+    def forward(self, obs: Tensor, seg: Tensor) -> Tuple[Tensor, Tensor]:
+        mu = self.net(obs)
+        return mu, torch.full_like(mu, -math.inf)
+
+
+def build_actor(cfg: dict) -> nn.Module:
+    """The actor module a policy config describes (weights not loaded)."""
+    arch = cfg.get("arch")
+    if arch == "transformer":
+        return TransformerActor(cfg["obs_dim"], cfg["history"], cfg["embed"], cfg["heads"],
+                                cfg["enc_layers"], cfg["dec_layers"], cfg["ff_mult"],
+                                cfg["log_std_min"], cfg["log_std_max"], cfg["act_dim"])
+    if arch == "mlp":
+        return MLPActor(cfg["obs_dim"], cfg["hidden"], cfg["log_std_min"], cfg["log_std_max"],
+                        cfg["act_dim"])
+    if arch == "td3":
+        return TD3Actor(cfg["obs_dim"], cfg["hidden"], cfg["act_dim"])
+    raise ValueError(f"unknown policy architecture {arch!r} (known: {', '.join(ARCHITECTURES)})")
+
+
+# ---- the deployable module --------------------------------------------------------------------
+class ScanPolicy(nn.Module):
+    """Actor + the environment's preprocessing + the last-T-states history, scriptable.
+
+    forward(obs_seq (B, T, D), seg (B, T)) -> (mu, log_std) per step: the actor alone.
+    state(ranges, angles, v, w, goal_dist, goal_angle) -> (D,) state vector of one scan.
+    step(...same..., deterministic) -> (2,) command [v, w]; pushes the state into the history.
+    reset() forgets the history (call it for every new goal).
+    """
+
+    def __init__(self, cfg: dict):
+        super().__init__()
+        self.actor = build_actor(cfg)
+        d, T = int(cfg["n_segments"]), int(cfg["history"])
+        if cfg["obs_dim"] != d + 4:
+            raise ValueError(f"obs_dim {cfg['obs_dim']} != n_segments + 4 = {d + 4}")
+        self.n_segments, self.history, self.obs_dim = d, T, d + 4
+        self.max_range, self.v_max, self.w_max = (float(cfg["max_range"]), float(cfg["v_max"]),
+                                                  float(cfg["w_max"]))
+        self.goal_dist_scale = float(cfg["goal_dist_scale"])
+        edges = segment_edges(d, cfg["segmentation"])
+        # float64, as envs.lidar assigns the simulated beams (numpy float64): same segment
+        # for every angle, including those within float32 rounding of an edge.
+        self.register_buffer("edge0", torch.tensor(edges[0], dtype=torch.float64), False)
+        self.register_buffer("inner_edges", torch.from_numpy(edges[1:-1] - edges[0]), False)
+        # XLA compiles the simulator's divisions by constants as multiplications by the float32
+        # reciprocal; so do we, for bit-equal states.
+        inv = [float(np.float32(1.0) / np.float32(x)) for x in (
+            self.max_range, self.v_max, self.w_max, self.goal_dist_scale, np.pi)]
+        self.register_buffer("inv_max_range", torch.tensor(inv[0]), persistent=False)
+        self.register_buffer("inv_tail", torch.tensor(inv[1:]), persistent=False)
+        self.register_buffer("hist_obs", torch.zeros(T, d + 4), persistent=False)
+        self.register_buffer("hist_len", torch.zeros((), dtype=torch.long), persistent=False)
+
+    def forward(self, obs_seq: Tensor, seg: Tensor) -> Tuple[Tensor, Tensor]:
+        return self.actor(obs_seq, seg)
+
+    @torch.jit.export
+    def reset(self):
+        self.hist_obs.zero_()
+        self.hist_len.zero_()
+
+    @torch.jit.export
+    def segment_of(self, angles: Tensor) -> Tensor:
+        """Segment index of each beam angle (envs.lidar.assign_segments)."""
+        u = torch.remainder(angles.to(torch.float64) - self.edge0, 2 * math.pi)
+        return torch.searchsorted(self.inner_edges, u, right=True)
+
+    @torch.jit.export
+    def state(self, ranges: Tensor, angles: Tensor, v: float, w: float, goal_dist: float,
+              goal_angle: float) -> Tensor:
+        """envs.lidar.cluster_raw + NavEnv._features, in float32 as the simulator computes."""
+        r = ranges.to(torch.float32)
+        r = torch.where(torch.isfinite(r) & (r > 0), r, torch.full_like(r, self.max_range))
+        r = torch.clamp(r, max=self.max_range)
+        seg = self.segment_of(angles)
+        own = seg.unsqueeze(-1) == torch.arange(self.n_segments, device=seg.device)
+        mins = torch.where(own, r.unsqueeze(-1), r.new_full(own.shape, self.max_range)).amin(0)
+        # The simulator's velocities never leave these ranges; odometry noise may.
+        v_c = min(max(v, 0.0), self.v_max)
+        w_c = min(max(w, -self.w_max), self.w_max)
+        ang = (goal_angle + math.pi) % (2 * math.pi) - math.pi  # [-pi, pi), robot.wrap_angle
+        tail = torch.tensor([v_c, w_c, goal_dist, ang], dtype=torch.float32,
+                            device=r.device) * self.inv_tail
+        tail = torch.cat([tail[:2], torch.clamp(tail[2:3], max=3.0), tail[3:]])
+        return torch.cat([mins * self.inv_max_range, tail])
+
+    @torch.jit.export
+    def push(self, s: Tensor):
+        """Appends a state to the history (newest last, at most T kept)."""
+        self.hist_obs[:-1] = self.hist_obs[1:].clone()
+        self.hist_obs[-1] = s
+        self.hist_len.copy_(torch.clamp(self.hist_len + 1, max=self.history))
+
+    @torch.jit.export
+    def window(self) -> Tuple[Tensor, Tensor]:
+        """(1, T, D) history and its segment ids: one episode, padding before its start."""
+        idx = torch.arange(self.history, device=self.hist_obs.device)
+        seg = torch.where(idx >= self.history - self.hist_len, torch.zeros_like(idx), -1 - idx)
+        return self.hist_obs.unsqueeze(0), seg.unsqueeze(0)
+
+    @torch.jit.export
+    def command(self, mu: Tensor, log_std: Tensor, deterministic: bool = True) -> Tensor:
+        """(A,) actor outputs of one step -> [v, w] (robot.command of the simulator)."""
+        u = mu if deterministic else mu + torch.exp(log_std) * torch.randn_like(mu)
+        a = torch.clamp(torch.tanh(u), -1.0, 1.0)
+        return torch.stack([(a[0] + 1.0) * 0.5 * self.v_max, a[1] * self.w_max])
+
+    @torch.jit.export
+    def step(self, ranges: Tensor, angles: Tensor, v: float, w: float, goal_dist: float,
+             goal_angle: float, deterministic: bool = True) -> Tensor:
+        self.push(self.state(ranges, angles, v, w, goal_dist, goal_angle))
+        obs, seg = self.window()
+        mu, log_std = self.actor(obs, seg)
+        return self.command(mu[0, -1], log_std[0, -1], deterministic)
+
+
+# ---- the Python front end -------------------------------------------------------------------
+def _vector(x, name: str) -> Tensor:
+    t = torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x)
+    if t.ndim != 1:
+        raise ValueError(f"scan {name} must be 1-D, got shape {tuple(t.shape)}")
+    return t
+
+
+class NavPolicy:
+    """A loaded policy that turns (scan, odometry, goal) into a velocity command."""
+
+    def __init__(self, module: ScanPolicy, config: dict):
+        self.module = module.eval().requires_grad_(False)  # inference only, also once scripted
+        self.config = dict(config)
+
+    @property
+    def history(self) -> int:
+        return self.module.history
+
+    def reset(self):
+        """Forget the history: call at every new goal (the policy was trained per episode)."""
+        self.module.reset()
+
+    @staticmethod
+    def _check_scan(ranges, angles) -> Tuple[Tensor, Tensor]:
+        r, a = _vector(ranges, "ranges"), _vector(angles, "angles")
+        if r.shape[0] != a.shape[0]:
+            raise ValueError(f"scan ranges and angles differ in length: {r.shape[0]} vs "
+                             f"{a.shape[0]}")
+        if r.shape[0] == 0:
+            raise ValueError("scan is empty (0 beams)")
+        if not bool(torch.isfinite(a.to(torch.float64)).all()):
+            raise ValueError("scan angles must be finite")
+        return r, a
+
+    @staticmethod
+    def _goal(goal, goal_dist, goal_angle) -> Tuple[float, float]:
+        if (goal is None) == (goal_dist is None or goal_angle is None):
+            raise ValueError("give the goal as goal=(x, y) in the robot frame, or as goal_dist= "
+                             "and goal_angle=")
+        if goal is not None:
+            g = np.asarray(goal, np.float64).reshape(-1)
+            if g.shape != (2,) or not np.isfinite(g).all():
+                raise ValueError(f"goal must be two finite numbers (x, y), got {goal!r}")
+            return float(math.hypot(g[0], g[1])), float(math.atan2(g[1], g[0]))
+        if not (math.isfinite(goal_dist) and math.isfinite(goal_angle)):
+            raise ValueError(f"goal_dist and goal_angle must be finite, got {goal_dist!r}, "
+                             f"{goal_angle!r}")
+        return float(goal_dist), float(goal_angle)
+
+    @staticmethod
+    def _odometry(v, w) -> Tuple[float, float]:
+        v, w = float(v), float(w)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise ValueError(f"odometry v and w must be finite, got {v!r}, {w!r}")
+        return v, w
+
+    def _inputs(self, ranges, angles, v, w, goal, goal_dist, goal_angle):
+        r, a = self._check_scan(ranges, angles)
+        return (r, a) + self._odometry(v, w) + self._goal(goal, goal_dist, goal_angle)
+
+    def state_vector(self, ranges, angles, v: float, w: float, goal=None, *, goal_dist=None,
+                     goal_angle=None) -> np.ndarray:
+        """The (d + 4,) state the policy sees for this input; the history is left unchanged."""
+        args = self._inputs(ranges, angles, v, w, goal, goal_dist, goal_angle)
+        with torch.inference_mode():
+            return self.module.state(*args).numpy()
+
+    def act(self, ranges, angles, v: float, w: float, goal=None, *, goal_dist=None,
+            goal_angle=None, deterministic: bool = True) -> Tuple[float, float]:
+        """One decision: appends this input's state to the history, returns (v, w) commands.
+        Deterministic (tanh of the mean) unless deterministic=False."""
+        args = self._inputs(ranges, angles, v, w, goal, goal_dist, goal_angle)
+        with torch.inference_mode():
+            cmd = self.module.step(*args, deterministic)
+        return float(cmd[0]), float(cmd[1])
+
+    __call__ = act
+
+    def actor_out(self, obs_seq, first, valid) -> Tuple[np.ndarray, np.ndarray]:
+        """(mu, log_std) (B, T, A) of state sequences, with the trainer's flags (B, T)."""
+        obs = torch.as_tensor(np.asarray(obs_seq, np.float32))
+        seg = segment_ids(torch.as_tensor(np.asarray(first, bool)),
+                          torch.as_tensor(np.asarray(valid, bool)))
+        with torch.inference_mode():
+            mu, log_std = self.module(obs, seg)
+        return mu.numpy(), log_std.numpy()
+
+    def save(self, path: str):
+        """policy.pt: the state_dict and a config of plain values (torch.load weights_only)."""
+        torch.save(dict(format=FORMAT, version=VERSION, config=self.config,
+                        state_dict=self.module.state_dict()), path)
+
+    def save_torchscript(self, path: str):
+        """A TorchScript file of ScanPolicy for libtorch (C++/ROS): torch::jit::load(path)."""
+        import warnings
+
+        with warnings.catch_warnings():  # recent torch flags torch.jit as deprecated, yet
+            warnings.simplefilter("ignore", DeprecationWarning)  # it is what libtorch loads
+            torch.jit.save(torch.jit.script(self.module), path)
+
+    def benchmark(self, reps: int = 200, threads: int = 1, n_beams: int = 360,
+                  seed: int = 0) -> dict:
+        """Batch-1 decision time from a raw scan (preprocessing included), with torch limited
+        to `threads` intra-op threads (restored afterwards); the history is reset after."""
+        rng = np.random.default_rng(seed)
+        angles = beam_angles(n_beams).astype(np.float32)  # float32, as a LaserScan's arrays
+        scans = rng.uniform(0.1, 1.2 * self.module.max_range, (16, n_beams)).astype(np.float32)
+        scans[rng.uniform(size=scans.shape) < 0.05] = np.inf
+        prev = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            self.reset()
+            times = []
+            for i in range(self.history + 5 + reps):  # warm-up fills the history
+                t = time.perf_counter()
+                self.act(scans[i % 16], angles, 0.5, 0.1, goal=(3.0, 1.0))
+                times.append(time.perf_counter() - t)
+            ms = 1000 * np.asarray(times[self.history + 5:])
+        finally:
+            torch.set_num_threads(prev)
+            self.reset()
+        return dict(median_ms=float(np.median(ms)), p90_ms=float(np.percentile(ms, 90)),
+                    reps=int(reps), threads=int(threads))
+
+
+def policy_from_state(config: dict, state_dict: dict) -> NavPolicy:
+    """Rebuilds the module from its config and checks that the weights fit it, key by key."""
+    module = ScanPolicy(config)
+    want = module.state_dict()
+    missing = [k for k in want if k not in state_dict]
+    extra = [k for k in state_dict if k not in want]
+    if missing or extra:
+        raise ValueError(f"the weights do not fit the config: {len(missing)} missing, "
+                         f"{len(extra)} unexpected (first: {(missing + extra)[0]})")
+    for k, v in want.items():
+        if tuple(state_dict[k].shape) != tuple(v.shape):
+            raise ValueError(f"size mismatch for {k}: the file holds {tuple(state_dict[k].shape)}"
+                             f", the config needs {tuple(v.shape)}")
+    module.load_state_dict(state_dict)
+    return NavPolicy(module, config)
+
+
+def load_policy(path: str) -> NavPolicy:
+    """Loads policy.pt (written by ctsac-export) with torch.load(weights_only=True): the file
+    holds only tensors and plain values, and the module is rebuilt from its config.
+    Raises PolicyFileError (one line) for a missing, damaged or foreign file."""
+    if not os.path.isfile(path):
+        raise PolicyFileError(f"{path}: no such file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # pickle, zip and weights-only errors of a file that is not ours
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise PolicyFileError(f"{path}: not a readable torch file ({msg})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise PolicyFileError(f"{path}: not a ctsac-jax policy file (no '{FORMAT}' header)")
+    if blob.get("version") != VERSION:
+        raise PolicyFileError(f"{path}: policy file version {blob.get('version')!r}, this "
+                              f"reader knows {VERSION}")
+    try:
+        return policy_from_state(blob["config"], blob["state_dict"])
+    except KeyError as e:
+        raise PolicyFileError(f"{path}: the policy config lacks {e}") from None
+    except (ValueError, RuntimeError) as e:  # unknown architecture, weights of another shape
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise PolicyFileError(f"{path}: {msg}") from None

@@ -1,0 +1,137 @@
+"""Replay windows and the periodic-review curriculum."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ctsac_jax import curriculum as C
+from ctsac_jax import replay as R
+from ctsac_jax.config import CurriculumConfig
+
+
+def _fill(rows=20, robots=3, steps=35, ep_len=7):
+    rb = R.init(rows, robots, 2, 2)
+    for t in range(steps):
+        obs = jnp.stack([jnp.full((robots,), t, jnp.float32), jnp.arange(robots, dtype=jnp.float32)], -1)
+        first = jnp.full((robots,), t % ep_len == 0)
+        term = jnp.full((robots,), t % ep_len == ep_len - 1)
+        rb = R.add(rb, obs, jnp.zeros((robots, 2)), jnp.full((robots,), float(t)), term,
+                   jnp.zeros(robots, bool), first)
+    return rb
+
+
+def test_windows_are_contiguous_for_one_robot_and_never_cross_the_pointer():
+    rb = _fill()
+    s = R.sample(rb, jax.random.PRNGKey(0), 500, 5)
+    t = np.asarray(s["obs"][..., 0])
+    robot = np.asarray(s["obs"][..., 1])
+    assert np.all(np.diff(t, axis=1) == 1), "consecutive time steps"
+    assert np.all(robot == robot[:, :1]), "one robot per window"
+    assert t.min() >= 35 - 20 and t.max() <= 34, "only rows still in the buffer"
+    np.testing.assert_array_equal(np.asarray(s["reward"]), t[:, :5])
+
+
+def test_episode_boundaries_are_flagged_for_masking():
+    from ctsac_jax.networks import segment_ids, visibility
+
+    rb = _fill()
+    s = R.sample(rb, jax.random.PRNGKey(1), 200, 5)
+    t = np.asarray(s["obs"][..., 0]).astype(int)
+    first = np.asarray(s["first"])
+    np.testing.assert_array_equal(first, t % 7 == 0)
+    vis = np.asarray(visibility(segment_ids(s["first"])))
+    ep = t // 7
+    for b in range(20):
+        for i in range(6):
+            for k in range(6):
+                assert vis[b, i, k] == (k <= i and ep[b, k] == ep[b, i])
+    term = np.asarray(s["term"])
+    np.testing.assert_array_equal(term, t[:, :5] % 7 == 6)
+
+
+def test_sampling_needs_a_full_window():
+    rb = R.init(10, 2, 2, 2)
+    assert not bool(R.can_sample(rb, 4))
+    for _ in range(5):
+        rb = R.add(rb, jnp.zeros((2, 2)), jnp.zeros((2, 2)), jnp.zeros(2), jnp.zeros(2, bool),
+                   jnp.zeros(2, bool), jnp.zeros(2, bool))
+    assert bool(R.can_sample(rb, 4))
+
+
+@pytest.mark.parametrize("stage", [1, 3, 6])
+def test_level_frequencies_match_eq9(stage):
+    cfg = CurriculumConfig(mode="review")
+    cur = C.init(cfg, 6).replace(stage=jnp.asarray(stage))
+    p = np.asarray(C.level_probs(cur, "review", 6))
+    i = np.arange(1, 7)
+    ref = np.where(i <= stage, i ** 2, 0) / sum(k ** 2 for k in range(1, stage + 1))
+    np.testing.assert_allclose(p, ref, rtol=1e-6)
+    draws = jax.random.categorical(jax.random.PRNGKey(0), jnp.log(jnp.asarray(p) + 1e-30),
+                                   shape=(200_000,))
+    freq = np.bincount(np.asarray(draws), minlength=6) / 200_000
+    np.testing.assert_allclose(freq, ref, atol=0.005)
+
+
+def test_switch_and_none_modes():
+    cur = C.init(CurriculumConfig(mode="switch"), 6).replace(stage=jnp.asarray(3))
+    np.testing.assert_array_equal(np.asarray(C.level_probs(cur, "switch", 6)), np.eye(6)[2])
+    none = C.init(CurriculumConfig(mode="none"), 6)
+    assert int(none.stage) == 6
+    np.testing.assert_array_equal(np.asarray(C.level_probs(none, "none", 6)), np.eye(6)[5])
+
+
+def _feed(cur, cfg, outcomes):
+    o = jnp.asarray(outcomes, bool)
+    n = len(outcomes)
+    return C.update(cur, jnp.ones(n, bool), o, jnp.ones(n, bool), cfg, 6)
+
+
+def test_stage_advances_exactly_when_rate_passes_beta():
+    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8)
+    cur = C.init(cfg, 6)
+    cur, sw = _feed(cur, cfg, [False] * 2 + [True] * 8)  # rate 0.8: not above beta
+    assert not bool(sw) and int(cur.stage) == 1 and float(C.success_rate(cur)) == 0.8
+    cur, sw = _feed(cur, cfg, [True])  # the oldest failure leaves the window: 0.9
+    assert bool(sw) and int(cur.stage) == 2
+    assert int(cur.count) == 0 and int(cur.n_e) == 0 and int(cur.switches) == 1
+    cur, sw = _feed(cur, cfg, [True] * 9)  # a new stage starts counting afresh
+    assert not bool(sw) and int(cur.stage) == 2
+
+
+def test_minimum_episode_count_and_window_counting():
+    cfg = CurriculumConfig(window=100, min_episodes=30, beta=0.8)
+    cur = C.init(cfg, 6)
+    cur, sw = _feed(cur, cfg, [True] * 29)
+    assert not bool(sw) and int(cur.count) == 29
+    cur, sw = _feed(cur, cfg, [True])
+    assert bool(sw)
+    # more episodes than the window in one iteration: only the last `window` count
+    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8)
+    cur = C.init(cfg, 6)
+    cur, sw = _feed(cur, cfg, [True] * 15 + [False] * 10)
+    assert not bool(sw) and int(cur.count) == 10 and float(C.success_rate(cur)) == 0.0
+    assert int(cur.n_e) == 25
+
+
+def test_uncounted_episodes_do_not_enter_the_window():
+    cfg = CurriculumConfig(window=10, min_episodes=1, beta=0.8)
+    cur = C.init(cfg, 6)
+    cur, sw = C.update(cur, jnp.ones(4, bool), jnp.ones(4, bool),
+                       jnp.array([True, False, False, False]), cfg, 6)
+    assert int(cur.count) == 1
+
+
+def test_last_stage_finishes_above_stop_rate():
+    cfg = CurriculumConfig(window=10, min_episodes=10, stop_rate=0.95)
+    cur = C.init(cfg, 6).replace(stage=jnp.asarray(6))
+    cur, _ = _feed(cur, cfg, [True] * 9 + [False])
+    assert not bool(cur.finished)
+    cur, _ = _feed(cur, cfg, [True] * 10)
+    assert bool(cur.finished) and int(cur.stage) == 6
+
+
+def test_temperature_eq8():
+    cfg = CurriculumConfig()
+    cur = C.init(cfg, 6).replace(n_e=jnp.asarray(1_000_000))
+    assert abs(float(C.temperature(cur, 1.0, 1e-6)) - 0.5) < 1e-6

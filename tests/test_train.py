@@ -1,0 +1,109 @@
+"""Trainer, command line, checkpoints and exact resume, and the learning test."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from ctsac_jax import config as C
+from ctsac_jax.config import ConfigError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def smoke(tmp, *overrides):
+    return C.validate(C.apply_overrides(C.load("smoke"), [f"train.run_dir={tmp}", *overrides]))
+
+
+def test_configs_load_and_validate():
+    for name in ("ctsac", "ctsac_compact", "csac", "tsac", "c_tsac", "td3", "smoke", "cpu",
+                 "default"):
+        cfg = C.validate(C.load(name))
+        assert cfg.env.obs_size == cfg.env.n_segments + 4
+    assert C.load("tsac").curriculum.mode == "none"
+    assert C.load("c_tsac").curriculum.mode == "switch"
+    assert C.load("csac").agent.network == "mlp"
+    assert C.load("td3").agent.algo == "td3"
+    p = C.load("ctsac")
+    assert (p.agent.embed, p.agent.lr, p.agent.gamma, p.agent.batch_size) == (1024, 5e-4, 0.98, 256)
+
+
+def test_bad_fields_are_named_before_anything_compiles():
+    cfg = C.load("smoke")
+    with pytest.raises(ConfigError, match="agent.heads"):
+        C.validate(C.apply_overrides(cfg, ["agent.heads=3"]))
+    with pytest.raises(ConfigError, match="no such field"):
+        C.apply_overrides(cfg, ["agent.embedding=3"])
+    with pytest.raises(ConfigError, match="train.num_envs: cannot read"):
+        C.apply_overrides(cfg, ["train.num_envs=many"])
+    with pytest.raises(ConfigError, match="env.n_segments"):
+        C.validate(C.apply_overrides(cfg, ["env.n_segments=30"]))
+    with pytest.raises(ConfigError, match="not found"):
+        C.load("no_such_config")
+
+
+def test_cli_reports_a_bad_field_in_one_line(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--config", "smoke",
+                        "agent.dropout=2"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "error: agent.dropout: must lie in [0, 1), got 2.0"]
+    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--resume", str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "not a run folder" in r.stderr
+
+
+def test_checkpoint_resume_is_exact(tmp_path):
+    from ctsac_jax.checkpoint import Checkpointer
+    from ctsac_jax.trainer import Trainer
+
+    cfg = smoke(tmp_path, "train.chunk_rounds=5", "train.learning_starts=64")
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(0))
+    chunk = tr.jit_chunk()
+    for _ in range(2):
+        ts, _ = chunk(ts, tr.bank)
+    ck = Checkpointer(str(tmp_path / "run"))
+    ck.save(2, ts, {"chunks": 2}, policy=dict(actor=tr.agent.policy_params(ts.agent)))
+    like = jax.tree.map(lambda x: x, ts)
+    a, _ = chunk(ts, tr.bank)
+    a = jax.device_get(a)
+    restored, prog, step = ck.restore(tr.init(jax.random.PRNGKey(5)))
+    assert step == 2 and prog["chunks"] == 2
+    b, _ = chunk(restored, tr.bank)
+    b = jax.device_get(b)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(x, y)
+    ck.close()
+    del like
+
+
+def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
+    from ctsac_jax.train import run
+
+    cfg = smoke(tmp_path, "agent.lr=1e30", "train.learning_starts=64", "train.chunk_rounds=5",
+                "train.total_env_steps=100000", "train.checkpoint_every=1")
+    with pytest.raises(SystemExit, match="non-finite"):
+        run(cfg, quiet=True)
+
+
+def test_run_writes_its_outputs_and_resumes(tmp_path):
+    from ctsac_jax.train import run
+
+    cfg = smoke(tmp_path, "train.total_env_steps=1600")
+    s = run(cfg, quiet=True)
+    d = s["run_dir"]
+    for f in ("config.json", "metrics.jsonl", "curves.png", "summary.json"):
+        assert os.path.isfile(os.path.join(d, f)), f
+    assert os.listdir(os.path.join(d, "tb"))
+    recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
+    assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
+    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", d,
+                        "train.total_env_steps=3200"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
+    assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
