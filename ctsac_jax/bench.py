@@ -166,7 +166,7 @@ def bench_peer(bank, cfg, sizes, accuracy_poses=200):
     return rows
 
 
-def bench_raycast(n=16384, unrolls=(1, 2, 4, 8, 32), iters=(24, 32)):
+def bench_raycast(n=16384, unrolls=(1, 4, 8, 32), iters=(32,)):
     from envs import lidar, raycast
     from envs.config import EnvConfig
     from envs.worlds import build_bank

@@ -125,7 +125,7 @@ class SelfAttention(nn.Module):
     def forward(self, x: Tensor, vis: Tensor) -> Tensor:
         B, T = x.shape[0], x.shape[1]
         qkv = self.qkv(x).reshape(B, T, 3, self.heads, self.dh)
-        return self.out(_attend(qkv[:, :, 0], qkv[:, :, 2], qkv[:, :, 1], vis))
+        return self.out(_attend(qkv[:, :, 0], qkv[:, :, 1], qkv[:, :, 2], vis))
 
 
 class CrossAttention(nn.Module):
