@@ -227,6 +227,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
             out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
                                        ms_per_update=1000 * sec, updates_per_s=1 / sec,
                                        compile_s=comp))
+            print(json.dumps(out["updates"][-1]), flush=True)  # a killed run keeps its rows
     for name, E, n, g in robots:
         from ctsac_jax.trainer import Trainer
 
