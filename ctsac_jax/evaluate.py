@@ -33,47 +33,60 @@ from envs.nav_env import NavEnv
 PLANNER_NAMES = ("rrt_star_dwa", "far")
 
 
+_ROLLOUTS = {}
+
+
 def rollout_policy(env: NavEnv, bank, world: int, agent, params, keys, max_steps: int, T: int):
-    """All runs of one world at once; a finished run is frozen. Returns numpy arrays."""
+    """All runs of one world at once; a finished run is frozen. Returns numpy arrays.
+    The jitted rollout is built once per (env, agent, length) and takes the world as data."""
     R = keys.shape[0]
-
-    def reset(k):
-        return env.reset_with(bank, k, world=world)
-
-    st = jax.vmap(reset)(keys)
-    last = jnp.arange(T) == T - 1
-    hist = (jnp.zeros((R, T, env.observation_size)).at[:, -1].set(st.obs),
-            jnp.broadcast_to(last, (R, T)), jnp.broadcast_to(last, (R, T)))
-    zeros = jnp.zeros((R,))
-    out0 = dict(success=zeros, collision=zeros, timeout=zeros, steps=zeros, time_to_goal=zeros,
-                path_length=zeros)
-
-    def body(carry, k):
-        st, (ho, hf, hv), done, out = carry
-        act = agent.act(params, ho, hf, hv, k, deterministic=True)
-        nxt = jax.vmap(lambda s, a: env.step_with(bank, s, a, auto_reset=False))(st, act)
-        new = (nxt.done > 0) & ~done
-        m = nxt.metrics
-        out = {key: jnp.where(new, m[src], out[key]) for key, src in (
-            ("success", "success"), ("collision", "collision"), ("timeout", "timeout"),
-            ("steps", "episode_length"), ("time_to_goal", "time_to_goal"),
-            ("path_length", "path_length"))}
-        st = jax.tree.map(lambda a, b: jnp.where(
-            done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), st, nxt)
-        roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
-        hist = (roll(ho, st.obs), roll(hf, jnp.zeros((R,), bool)), roll(hv, jnp.ones((R,), bool)))
-        rb = st.pipeline_state.robot
-        return (st, hist, done | new, out), jnp.stack([rb.x, rb.y], -1)
-
-    f = jax.jit(lambda c, ks: jax.lax.scan(body, c, ks))
-    (st, _, done, out), traj = f((st, hist, jnp.zeros((R,), bool), out0),
-                                 jax.random.split(keys[0], max_steps))
+    sig = (id(env), id(agent), max_steps, T)
+    if sig not in _ROLLOUTS:
+        _ROLLOUTS[sig] = (env, agent, jax.jit(_make_rollout(env, agent, max_steps, T)))
+    f = _ROLLOUTS[sig][2]
+    out, traj, start = f(bank, jnp.asarray(world, jnp.int32), params, keys)
     out = {k: np.asarray(v) for k, v in out.items()}
-    rb0 = jax.vmap(reset)(keys).pipeline_state.robot
-    start = np.stack([np.asarray(rb0.x), np.asarray(rb0.y)], -1)
-    traj = np.concatenate([start[None], np.asarray(traj)], 0).transpose(1, 0, 2)  # (R, T+1, 2)
+    traj = np.concatenate([np.asarray(start)[None], np.asarray(traj)], 0).transpose(1, 0, 2)
     lengths = np.where(out["steps"] > 0, out["steps"], max_steps).astype(int)
     return out, [traj[i, : lengths[i] + 1] for i in range(R)]
+
+
+def _make_rollout(env: NavEnv, agent, max_steps: int, T: int):
+    def rollout(bank, world, params, keys):
+        R = keys.shape[0]
+        st = jax.vmap(lambda k: env.reset_with(bank, k, world=world))(keys)
+        last = jnp.arange(T) == T - 1
+        hist = (jnp.zeros((R, T, env.observation_size)).at[:, -1].set(st.obs),
+                jnp.broadcast_to(last, (R, T)), jnp.broadcast_to(last, (R, T)))
+        zeros = jnp.zeros((R,))
+        out0 = dict(success=zeros, collision=zeros, timeout=zeros, steps=zeros,
+                    time_to_goal=zeros, path_length=zeros)
+        rb0 = st.pipeline_state.robot
+        start = jnp.stack([rb0.x, rb0.y], -1)
+
+        def body(carry, k):
+            st, (ho, hf, hv), done, out = carry
+            act = agent.act(params, ho, hf, hv, k, deterministic=True)
+            nxt = jax.vmap(lambda s, a: env.step_with(bank, s, a, auto_reset=False))(st, act)
+            new = (nxt.done > 0) & ~done
+            m = nxt.metrics
+            out = {key: jnp.where(new, m[src], out[key]) for key, src in (
+                ("success", "success"), ("collision", "collision"), ("timeout", "timeout"),
+                ("steps", "episode_length"), ("time_to_goal", "time_to_goal"),
+                ("path_length", "path_length"))}
+            st = jax.tree.map(lambda a, b: jnp.where(
+                done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), st, nxt)
+            roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
+            hist = (roll(ho, st.obs), roll(hf, jnp.zeros((R,), bool)),
+                    roll(hv, jnp.ones((R,), bool)))
+            rb = st.pipeline_state.robot
+            return (st, hist, done | new, out), jnp.stack([rb.x, rb.y], -1)
+
+        (st, _, done, out), traj = jax.lax.scan(body, (st, hist, jnp.zeros((R,), bool), out0),
+                                                jax.random.split(keys[0], max_steps))
+        return out, traj, start
+
+    return rollout
 
 
 def rollout_planner(name, env, bank, world, keys, max_steps):
@@ -204,7 +217,7 @@ def plot_bars(res, out: str):
             hi = np.array([r[key]["ci"][1] for r in rows], float)
             x = np.arange(W + 1) + (j - (len(names) - 1) / 2) * width
             ax.bar(x, np.nan_to_num(v), width, label=n,
-                   yerr=np.nan_to_num(np.stack([v - lo, hi - v])), capsize=2)
+                   yerr=np.maximum(np.nan_to_num(np.stack([v - lo, hi - v])), 0), capsize=2)
         ax.set_xticks(range(W + 1))
         ax.set_xticklabels([f"W{i + 1}" for i in range(W)] + ["all"])
         ax.set_ylabel(label)
