@@ -36,7 +36,7 @@ class EnvConfig:
     n_beams: int = 360
     max_range: float = 6.0
     raycast_iters: int = 32  # (ours) sphere-trace + cell-walk iterations; see envs/raycast.py
-    raycast_unroll: int = 0  # (ours) loop unroll factor; 0 = by backend (1 on CPU, 8 elsewhere)
+    raycast_unroll: int = 0  # (ours) loop unroll factor; 0 = by backend (8 on CPU, 1 on GPU)
     n_segments: int = 32  # eq. 1, d (divisible by 4); the paper's Fig. 3 uses 32
     segmentation: str = "direction"  # "direction" (eq. 1) or "uniform"
 
@@ -83,7 +83,8 @@ class EnvConfig:
             return self.raycast_unroll
         import jax
 
-        return 1 if jax.default_backend() == "cpu" else 8
+        # Measured (docs/BENCHMARKS.md): on an H100 the rolled loop beats every unroll factor.
+        return 8 if jax.default_backend() == "cpu" else 1
 
     @property
     def n_levels(self) -> int:

@@ -89,7 +89,7 @@ def cast_grid(words, base, n: int, cell: float, origin, angles, max_range: float
     i0 = jnp.clip(jnp.floor(ox).astype(jnp.int32), 0, top) + zi
     j0 = jnp.clip(jnp.floor(oy).astype(jnp.int32), 0, top) + zi
     f = jnp.zeros(angles.shape, bool)
-    # XLA:CPU runs the rolled loop ~10x faster than an unrolled chain; GPUs may prefer unrolling.
+    # Full unrolling is slow on both backends (docs/BENCHMARKS.md); the factor is a config value.
     t, _, _, hit, done = jax.lax.fori_loop(0, iters, body, (z, i0, j0, f, f),
                                            unroll=max(1, min(unroll, iters)))
     t = t * cell
