@@ -1,17 +1,20 @@
-"""Seconds-long configuration for tests and CI (ours): tiny networks, an easy level 1 with
-goals 1-2.5 m away, few robots."""
+"""Seconds-to-minutes configuration for tests and CI (ours): the CPU config's learning settings
+on an easy level 1 (goals 1-2.5 m away), a one-world-per-level bank, short chunks."""
 
-from ctsac_jax.config import AgentConfig, Config, CurriculumConfig, TrainConfig
-from envs.config import EnvConfig
+import dataclasses
+
+from cpu import get_config as cpu
 
 
-def get_config() -> Config:
-    return Config(
+def get_config():
+    c = cpu()
+    return c.replace(
         name="smoke",
-        env=EnvConfig(worlds_per_level=1, pairs_per_world=16, goal_distance=(1.0, 2.5)),
-        agent=AgentConfig(network="transformer", history=2, embed=16, heads=2, enc_layers=1,
-                          dec_layers=1, dropout=0.0, batch_size=64),
-        curriculum=CurriculumConfig(mode="review", window=50, min_episodes=20),
-        train=TrainConfig(num_envs=16, replay_capacity=16 * 500, learning_starts=512,
-                          total_env_steps=16 * 2 * 200, chunk_rounds=25, checkpoint_every=4),
+        env=dataclasses.replace(c.env, worlds_per_level=1, pairs_per_world=16,
+                                goal_distance=(1.0, 2.5)),
+        agent=dataclasses.replace(c.agent, history=2),
+        curriculum=dataclasses.replace(c.curriculum, window=50, min_episodes=20),
+        train=dataclasses.replace(c.train, replay_capacity=16 * 500, learning_starts=512,
+                                  total_env_steps=16 * 2 * 200, max_minutes=0.0,
+                                  chunk_rounds=25, checkpoint_every=4),
     )

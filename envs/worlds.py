@@ -10,6 +10,7 @@ regenerating the bank with a new key gives new layouts.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Tuple
 
 import flax.struct
@@ -177,8 +178,9 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
                 spawn=jnp.where(ok_pt[:P, None], pts[:P], pts[:1]))
 
 
-def generate_level(key, level: int, cfg: EnvConfig, n: int):
-    """n worlds of training level `level` (0-based), as a dict of stacked arrays."""
+@functools.lru_cache(maxsize=64)
+def _level_fn(level: int, cfg: EnvConfig):
+    """The compiled generator of one level (compiled once per level and config)."""
     spec = LEVELS[level]
     dist = tuple(cfg.goal_distance) if cfg.goal_distance[1] > 0 else spec.pair_dist
 
@@ -190,7 +192,12 @@ def generate_level(key, level: int, cfg: EnvConfig, n: int):
         w["n_dynamic"] = dyn.sum().astype(jnp.int32)
         return w
 
-    return jax.jit(jax.vmap(one))(jax.random.split(key, n))
+    return jax.jit(jax.vmap(one))
+
+
+def generate_level(key, level: int, cfg: EnvConfig, n: int):
+    """n worlds of training level `level` (0-based), as a dict of stacked arrays."""
+    return _level_fn(level, cfg)(jax.random.split(key, n))
 
 
 def stack_bank(parts, headings=None) -> WorldBank:

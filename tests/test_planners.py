@@ -62,7 +62,7 @@ def _episode(world_env, name, world, steps=600):
 
 
 # ---- whole episodes ---------------------------------------------------------------------------
-@pytest.mark.slow
+
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_corridor_reaches_goal(world_env, name):
     r = _episode(world_env, name, 0)
@@ -75,7 +75,7 @@ def test_corridor_reaches_goal(world_env, name):
                                              rel=1e-3)
 
 
-@pytest.mark.slow
+
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_backs_out_of_u_trap(world_env, name):
     r = _episode(world_env, name, 1)

@@ -107,3 +107,33 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
+
+
+def _level1_success(trainer, agent_state, runs=48, steps=300):
+    """Deterministic success rate on the training bank's level-1 world, from its stored pairs."""
+    from ctsac_jax.evaluate import rollout_policy
+    from envs.nav_env import NavEnv
+
+    env = NavEnv(trainer.cfg.env, trainer.bank, episode_steps=steps)
+    out, _ = rollout_policy(env, trainer.bank, 0, trainer.agent,
+                            trainer.agent.policy_params(agent_state),
+                            jax.random.split(jax.random.PRNGKey(7), runs), steps,
+                            trainer.cfg.agent.history)
+    return float(out["success"].mean())
+
+
+def test_learning_raises_success_on_an_easy_level(tmp_path):
+    """The trainer learns: success on the smoke config's easy level 1 (goals 1-2.5 m) goes from
+    the untrained policy's to at least 0.5. The MLP networks keep this within CI's budget (the
+    CPU Transformer needs about 6 minutes to pass level 1, see configs/cpu.py)."""
+    from ctsac_jax.trainer import Trainer
+
+    cfg = smoke(tmp_path, "agent.network=mlp", "agent.history=1", "train.chunk_rounds=100")
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
+    before = _level1_success(tr, ts.agent)
+    chunk = tr.jit_chunk()
+    for _ in range(int(160_000 // tr.steps_per_chunk())):
+        ts, st = chunk(ts, tr.bank)
+    after = _level1_success(tr, ts.agent)
+    assert after >= 0.5 and after >= before + 0.25, (before, after)
