@@ -14,7 +14,8 @@ def get_config():
                                 goal_distance=(1.0, 2.5)),
         agent=dataclasses.replace(c.agent, history=2),
         curriculum=dataclasses.replace(c.curriculum, window=50, min_episodes=20),
-        train=dataclasses.replace(c.train, replay_capacity=16 * 500, learning_starts=512,
+        # Short chunks and an early start, so the tests' runs share one compiled chunk.
+        train=dataclasses.replace(c.train, replay_capacity=16 * 500, learning_starts=64,
                                   total_env_steps=16 * 2 * 200, max_minutes=0.0,
-                                  chunk_rounds=25, checkpoint_every=4),
+                                  chunk_rounds=5, checkpoint_every=10),
     )

@@ -217,13 +217,15 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
             c = upd.lower(st, batch, jax.random.PRNGKey(1), 1.0).compile()
             comp = time.perf_counter() - t
 
-            def many(st, k):
-                def body(s, kk):
-                    return sac.update(s, batch, kk, 1.0)[0], None
-                return jax.lax.scan(body, st, jax.random.split(k, reps))[0]
-
-            f = jax.jit(many)
-            sec = _time(f, st, jax.random.PRNGKey(2), reps=3) / reps
+            # The compiled update itself, chained as the trainer chains it: one compile per size
+            # (a second, scanned copy doubled the compile time on the GPU and never finished).
+            st, _ = _sync(c(st, batch, jax.random.PRNGKey(2), 1.0))
+            keys = jax.random.split(jax.random.PRNGKey(3), reps)
+            t = time.perf_counter()
+            for k in keys:
+                st, _ = c(st, batch, k, 1.0)
+            _sync(st)
+            sec = (time.perf_counter() - t) / reps
             out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
                                        ms_per_update=1000 * sec, updates_per_s=1 / sec,
                                        compile_s=comp))

@@ -220,15 +220,17 @@ def load(path: str) -> Config:
     mod = importlib.util.module_from_spec(spec)
     folder = os.path.dirname(os.path.abspath(path))
     sys.path.insert(0, folder)  # configs import each other by file name
-    try:
+    try:  # get_config() may import its siblings lazily too (configs/default.py)
         spec.loader.exec_module(mod)
+        if not hasattr(mod, "get_config"):
+            raise ConfigError(f"config file {path}: defines no get_config()")
+        cfg = mod.get_config()
+    except ConfigError:
+        raise
     except Exception as e:  # a user's file; report it in one line
         raise ConfigError(f"config file {path}: {type(e).__name__}: {e}") from None
     finally:
         sys.path.remove(folder)
-    if not hasattr(mod, "get_config"):
-        raise ConfigError(f"config file {path}: defines no get_config()")
-    cfg = mod.get_config()
     if not isinstance(cfg, Config):
         raise ConfigError(f"config file {path}: get_config() must return ctsac_jax.config.Config")
     return cfg

@@ -62,6 +62,12 @@ class SAC:
 
     # ---- parameters -----------------------------------------------------------------------
     def init(self, key) -> SACState:
+        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
+        if not hasattr(self, "_jit_init"):
+            self._jit_init = jax.jit(self._init)
+        return self._jit_init(key)
+
+    def _init(self, key) -> SACState:
         T, D, A = self.cfg.history, self.obs_dim, self.act_dim
         k1, k2 = jax.random.split(key)
         seg = jnp.zeros((1, T), jnp.int32)

@@ -17,7 +17,10 @@ def wilson(k: int, n: int, z: float = Z95):
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return p, max(0.0, c - h), min(1.0, c + h)
+    # At k = 0 and k = n the bounds are exactly 0 and 1; rounding would leave 1 - 1e-16.
+    lo = 0.0 if k == 0 else max(0.0, c - h)
+    hi = 1.0 if k == n else min(1.0, c + h)
+    return p, lo, hi
 
 
 def bootstrap_mean(x, n_boot: int = 2000, seed: int = 0):

@@ -37,6 +37,12 @@ class TD3:
         self.critic_tx = optax.adam(a.lr)
 
     def init(self, key) -> TD3State:
+        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
+        if not hasattr(self, "_jit_init"):
+            self._jit_init = jax.jit(self._init)
+        return self._jit_init(key)
+
+    def _init(self, key) -> TD3State:
         D, A = self.obs_dim, self.act_dim
         k1, k2 = jax.random.split(key)
         actor = self.actor_net.init(k1, jnp.zeros((1, 1, D)))["params"]

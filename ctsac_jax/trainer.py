@@ -61,6 +61,8 @@ class Trainer:
         self.L = cfg.env.n_levels
         self.rows = cfg.train.replay_capacity // self.N
         self.loss_keys = LOSS_KEYS[cfg.agent.algo]
+        # Built once: a fresh jax.jit per init() call would compile the reset again.
+        self._reset = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))
 
     # ---- state ----------------------------------------------------------------------------
     def init(self, key, bank: WorldBank | None = None) -> TrainState:
@@ -69,12 +71,11 @@ class Trainer:
         k_agent, k_env, key = jax.random.split(key, 3)
         cur = cur_mod.init(c.curriculum, self.L)
         probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
-        env = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))(
-            bank, jax.random.split(k_env, N), probs)
+        env = self._reset(bank, jax.random.split(k_env, N), probs)
         last = jnp.arange(T) == T - 1
         z = jnp.zeros((), jnp.int32)
         ts = TrainState(
-            agent=jax.jit(self.agent.init)(k_agent), env=env,
+            agent=self.agent.init(k_agent), env=env,
             hist_obs=jnp.zeros((N, T, D)).at[:, -1].set(env.obs),
             hist_first=jnp.broadcast_to(last, (N, T)), hist_valid=jnp.broadcast_to(last, (N, T)),
             replay=rb_mod.init(self.rows, N, D, 2), cur=cur,

@@ -120,19 +120,41 @@ def render(which: str, index: int, out: str, seed: int = 0, cfg=None):
     return out
 
 
+def overview(paths, out: str, cols: int = 6):
+    """One picture of many: the rendered PNGs in a grid (training levels above, tests below)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = -(-len(paths) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3 * rows))
+    for ax in np.ravel(axes):
+        ax.axis("off")
+    for ax, p in zip(np.ravel(axes), paths):
+        ax.imshow(plt.imread(p))
+    fig.tight_layout(pad=0.2)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--level", type=int, choices=range(1, 7), help="training level 1-6")
     g.add_argument("--test", type=int, choices=range(1, 7), help="test world 1-6")
-    g.add_argument("--all", metavar="DIR", help="write level1-6.png and test1-6.png into DIR")
+    g.add_argument("--all", metavar="DIR", help="write level1-6.png, test1-6.png and overview.png into DIR")
     ap.add_argument("--out", default=None, help="PNG path (default: level<N>.png / test<N>.png)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.all:
+        paths = []
         for kind in ("level", "test"):
             for i in range(1, 7):
-                print(render(kind, i, os.path.join(a.all, f"{kind}{i}.png"), a.seed))
+                paths.append(render(kind, i, os.path.join(a.all, f"{kind}{i}.png"), a.seed))
+                print(paths[-1], flush=True)
+        print(overview(paths, os.path.join(a.all, "overview.png")))
         return 0
     kind, i = ("level", a.level) if a.level else ("test", a.test)
     print(render(kind, i, a.out or f"{kind}{i}.png", a.seed))

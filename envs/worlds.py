@@ -226,8 +226,9 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
             if len(bad) == 0:
                 break
             key, sub = jax.random.split(key)
-            fresh = generate_level(sub, lv, cfg, len(bad))
-            part = {k: v.at[bad].set(fresh[k]) for k, v in part.items()}
+            # K fresh worlds, not len(bad): another batch size would compile the level again.
+            fresh = generate_level(sub, lv, cfg, K)
+            part = {k: v.at[bad].set(fresh[k][: len(bad)]) for k, v in part.items()}
         else:
             raise RuntimeError(f"level {lv + 1}: could not generate worlds with a reachable goal")
         parts.append(part)

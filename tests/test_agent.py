@@ -21,41 +21,44 @@ def _batch(B, T, seed=0):
                 trunc=jnp.asarray(rng.uniform(size=(B, T)) < 0.05))
 
 
+# One configuration for the SAC tests: each distinct one costs a compile of about 15 s on CPU.
+SMALL = AgentConfig(embed=16, heads=2, enc_layers=1, dec_layers=1, history=2, lr=1e-3,
+                    dropout=0.0, policy_every=2, target_every=2, tau=0.05,
+                    temperature="learned", target_entropy=-2.0)
+
+
 def test_sac_update_is_finite_and_fits_a_fixed_batch():
-    a = AgentConfig(embed=16, heads=2, enc_layers=1, dec_layers=1, history=3, lr=1e-3,
-                    dropout=0.0)
-    sac = SAC(a, D)
+    sac = SAC(SMALL, D)
     st = sac.init(jax.random.PRNGKey(0))
-    batch = _batch(32, 3)
+    batch = _batch(32, 2)
     losses = []
-    for i in range(60):
-        st, aux = sac.update(st, batch, jax.random.PRNGKey(i), 0.1)
+    update = jax.jit(sac.update)
+    for i in range(150):
+        st, aux = update(st, batch, jax.random.PRNGKey(i), 0.1)
         assert all(np.isfinite(float(v)) for v in aux.values())
         losses.append(float(aux["loss_q"]))
     assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:5])
 
 
 def test_policy_delay_and_target_update():
-    a = AgentConfig(embed=16, heads=2, enc_layers=1, dec_layers=1, history=2, policy_every=2,
-                    target_every=2, tau=0.5)
-    sac = SAC(a, D)
+    sac = SAC(SMALL, D)
     st0 = sac.init(jax.random.PRNGKey(0))
-    st1, _ = sac.update(st0, _batch(8, 2), jax.random.PRNGKey(1), 1.0)  # step 0: both update
+    update = jax.jit(sac.update)
+    st1, _ = update(st0, _batch(32, 2), jax.random.PRNGKey(1), 1.0)  # step 0: both update
     changed = lambda x, y: any(not np.allclose(u, v) for u, v in  # noqa: E731
                                zip(jax.tree.leaves(x), jax.tree.leaves(y)))
     assert changed(st0.actor, st1.actor) and changed(st0.v_target, st1.v_target)
-    st2, _ = sac.update(st1, _batch(8, 2), jax.random.PRNGKey(2), 1.0)  # step 1: neither
+    st2, _ = update(st1, _batch(32, 2), jax.random.PRNGKey(2), 1.0)  # step 1: neither
     assert not changed(st1.actor, st2.actor) and not changed(st1.v_target, st2.v_target)
     assert changed(st1.critic, st2.critic)
 
 
 def test_learned_temperature_moves_towards_target_entropy():
-    a = AgentConfig(embed=16, heads=2, enc_layers=1, dec_layers=1, history=2,
-                    temperature="learned", target_entropy=-2.0)
-    sac = SAC(a, D)
+    sac = SAC(SMALL, D)
     st = sac.init(jax.random.PRNGKey(0))
+    update = jax.jit(sac.update)
     for i in range(5):
-        st, aux = sac.update(st, _batch(8, 2), jax.random.PRNGKey(i), 1.0)
+        st, aux = update(st, _batch(32, 2), jax.random.PRNGKey(i), 1.0)
     # a fresh policy's entropy is far above -2, so alpha must fall
     assert float(jnp.exp(st.log_alpha)) < 1.0
 
@@ -72,8 +75,9 @@ def test_td3_update_and_exploration_noise():
     a = AgentConfig(algo="td3", network="mlp", history=1, td3_hidden=(32, 32), lr=1e-3)
     td3 = TD3(a, D)
     st = td3.init(jax.random.PRNGKey(0))
+    update = jax.jit(td3.update)
     for i in range(20):
-        st, aux = td3.update(st, _batch(16, 1, i), jax.random.PRNGKey(i))
+        st, aux = update(st, _batch(16, 1, i), jax.random.PRNGKey(i))
         assert all(np.isfinite(float(v)) for v in aux.values())
     obs = jnp.ones((4, 1, D))
     det = td3.act(st.actor, obs, None, None, jax.random.PRNGKey(0), deterministic=True)

@@ -28,9 +28,9 @@ def test_brax_interface(env):
     assert isinstance(env, Env)
     assert env.observation_size == env.cfg.n_segments + 4
     assert env.action_size == 2
-    st = env.reset(jax.random.PRNGKey(0))
+    st = jax.jit(env.reset)(jax.random.PRNGKey(0))
     assert st.obs.shape == (env.observation_size,)
-    st2 = env.step(st, jnp.zeros(2))
+    st2 = jax.jit(env.step)(st, jnp.zeros(2))
     assert st2.obs.shape == st.obs.shape and st2.reward.shape == ()
 
 
@@ -163,8 +163,8 @@ def test_observation_and_action_delay(cfg, bank):
     assert float(st.pipeline_state.robot.v) > 0.0
 
 
-def test_realism_is_drawn_per_episode(cfg, bank, env):
-    st = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(12), 64))
+def test_realism_is_drawn_per_episode(cfg, fns):
+    st = fns[0](jax.random.split(jax.random.PRNGKey(12), N))
     ps = st.pipeline_state
     for name, (lo, hi) in [("noise_std", cfg.range_noise_std), ("dropout", cfg.beam_dropout),
                            ("lag_tau", cfg.velocity_lag), ("slip", cfg.slip)]:

@@ -22,7 +22,10 @@ def test_wilson_interval():
 def test_set_is_mean_success_time_over_sr():
     v, lo, hi = stats.set_with_ci([10.0, 20.0], 2, 4)
     assert v == 15.0 / 0.5
-    assert lo <= v <= hi + 1e-9 or lo <= hi
+    assert lo <= hi
+    times = np.random.default_rng(0).uniform(5, 15, 40)  # 40 successes of 50 runs
+    v, lo, hi = stats.set_with_ci(times, 40, 50)
+    assert math.isclose(v, times.mean() / 0.8) and lo < v < hi and hi - lo < 0.5 * v
     assert math.isnan(stats.set_with_ci([], 0, 5)[0])
 
 

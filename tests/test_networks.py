@@ -99,7 +99,7 @@ def test_gradients_finite_and_nonzero(tnet):
     def loss(p):
         return jnp.mean(net.apply(p, x, seg, True, rngs={"dropout": jax.random.PRNGKey(2)}) ** 2)
 
-    g = jax.grad(loss)(params)
+    g = jax.jit(jax.grad(loss))(params)
     leaves = jax.tree.leaves(g)
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in leaves)
     assert sum(float(jnp.abs(v).sum()) for v in leaves) > 0

@@ -91,7 +91,7 @@ def test_stage_advances_exactly_when_rate_passes_beta():
     cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8)
     cur = C.init(cfg, 6)
     cur, sw = _feed(cur, cfg, [False] * 2 + [True] * 8)  # rate 0.8: not above beta
-    assert not bool(sw) and int(cur.stage) == 1 and float(C.success_rate(cur)) == 0.8
+    assert not bool(sw) and int(cur.stage) == 1 and abs(float(C.success_rate(cur)) - 0.8) < 1e-6
     cur, sw = _feed(cur, cfg, [True])  # the oldest failure leaves the window: 0.9
     assert bool(sw) and int(cur.stage) == 2
     assert int(cur.count) == 0 and int(cur.n_e) == 0 and int(cur.switches) == 1
@@ -115,11 +115,11 @@ def test_minimum_episode_count_and_window_counting():
 
 
 def test_uncounted_episodes_do_not_enter_the_window():
-    cfg = CurriculumConfig(window=10, min_episodes=1, beta=0.8)
+    cfg = CurriculumConfig(window=10, min_episodes=5, beta=0.8)  # no switch resets the count
     cur = C.init(cfg, 6)
     cur, sw = C.update(cur, jnp.ones(4, bool), jnp.ones(4, bool),
                        jnp.array([True, False, False, False]), cfg, 6)
-    assert int(cur.count) == 1
+    assert not bool(sw) and int(cur.count) == 1
 
 
 def test_last_stage_finishes_above_stop_rate():

@@ -51,14 +51,14 @@ def test_reward_terms_hand_computed():
     assert math.isclose(t["goal_proximity"], -0.2 * 0.5, rel_tol=1e-6)
     assert math.isclose(t["obstacle"], -cfg.lambda5 * 0.6, rel_tol=1e-5)
     assert math.isclose(t["wander"], -0.2 * 3, rel_tol=1e-6)
-    assert math.isclose(t["step"], -0.2)
+    assert math.isclose(t["step"], -0.2, rel_tol=1e-6)
     assert math.isclose(total, sum(t.values()), rel_tol=1e-6)
     ref = numpy_ref.reward(cfg, False, False, 0.7, 5.0, 0.4,
                            [(0.0, 0.0)] * 3, (0.1, 0.1))
     assert math.isclose(total, ref, rel_tol=1e-5)
     # Far from the goal r2 saturates at 1; far from obstacles r3 = 0; |w| = 0.5 is no turn.
     _, t = _r(cfg, w=0.5, d=25.0, min_l=1.0)
-    assert t["turn"] == 0.0 and math.isclose(t["goal_proximity"], -0.2) and t["obstacle"] == 0.0
+    assert t["turn"] == 0.0 and math.isclose(t["goal_proximity"], -0.2, rel_tol=1e-6) and t["obstacle"] == 0.0
 
 
 def test_reward_pulls_towards_goal():

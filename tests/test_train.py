@@ -61,7 +61,7 @@ def test_checkpoint_resume_is_exact(tmp_path):
     from ctsac_jax.checkpoint import Checkpointer
     from ctsac_jax.trainer import Trainer
 
-    cfg = smoke(tmp_path, "train.chunk_rounds=5", "train.learning_starts=64")
+    cfg = smoke(tmp_path)
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(0))
     chunk = tr.jit_chunk()
@@ -85,8 +85,8 @@ def test_checkpoint_resume_is_exact(tmp_path):
 def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
     from ctsac_jax.train import run
 
-    cfg = smoke(tmp_path, "agent.lr=1e30", "train.learning_starts=64", "train.chunk_rounds=5",
-                "train.total_env_steps=100000", "train.checkpoint_every=1")
+    cfg = smoke(tmp_path, "agent.lr=1e30", "train.total_env_steps=100000",
+                "train.checkpoint_every=1")
     with pytest.raises(SystemExit, match="non-finite"):
         run(cfg, quiet=True)
 
@@ -124,16 +124,22 @@ def _level1_success(trainer, agent_state, runs=48, steps=300):
 
 def test_learning_raises_success_on_an_easy_level(tmp_path):
     """The trainer learns: success on the smoke config's easy level 1 (goals 1-2.5 m) goes from
-    the untrained policy's to at least 0.5. The MLP networks keep this within CI's budget (the
-    CPU Transformer needs about 6 minutes to pass level 1, see configs/cpu.py)."""
+    the untrained policy's to at least 0.5. The MLP networks and four updates a round keep this
+    within CI's budget (the CPU Transformer needs about 6 minutes to pass level 1, see
+    configs/cpu.py). The deterministic policy still swings between evaluations this early, so
+    the test takes the mean of two, 32k env steps apart."""
     from ctsac_jax.trainer import Trainer
 
-    cfg = smoke(tmp_path, "agent.network=mlp", "agent.history=1", "train.chunk_rounds=100")
+    cfg = smoke(tmp_path, "agent.network=mlp", "agent.history=1", "train.chunk_rounds=100",
+                "train.grad_steps=4", "train.learning_starts=512")
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
     before = _level1_success(tr, ts.agent)
     chunk = tr.jit_chunk()
-    for _ in range(int(160_000 // tr.steps_per_chunk())):
-        ts, st = chunk(ts, tr.bank)
-    after = _level1_success(tr, ts.agent)
-    assert after >= 0.5 and after >= before + 0.25, (before, after)
+    after = []
+    for target in (128_000, 160_000):
+        while int(ts.env_steps) < target:
+            ts, st = chunk(ts, tr.bank)
+        after.append(_level1_success(tr, ts.agent))
+    mean = sum(after) / len(after)
+    assert mean >= 0.5 and mean >= before + 0.25, (before, after)
