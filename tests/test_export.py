@@ -529,3 +529,22 @@ def test_bad_scans(agents):
         pol.act(np.ones(360), a, 0.0, 0.0)
     with pytest.raises(ValueError, match="goal"):
         pol.act(np.ones(360), a, 0.0, 0.0, goal=(1.0, 2.0, 3.0))
+
+
+def test_act_through_torchscript_equals_the_eager_module(agents):
+    """act() runs the scripted copy of the module; it must decide as the eager module does."""
+    agent, params = agents["compact"]
+    pol = ex.build_torch_policy_from_jax(agent.cfg, params)
+    rng = np.random.default_rng(3)
+    angles = tp.beam_angles(360).astype(np.float32)
+    scans = rng.uniform(0.1, 7.0, (6, 360)).astype(np.float32)
+    pol.reset()
+    fast = [pol.act(s, angles, 0.4, -0.2, goal=(2.0, 1.0)) for s in scans]
+    assert not isinstance(pol._step, type(pol.module.step))  # the scripted path was taken
+    pol.reset()
+    with torch.inference_mode():
+        eager = [pol.module.step(torch.as_tensor(s), torch.as_tensor(angles), 0.4, -0.2,
+                                 float(np.hypot(2.0, 1.0)), float(np.arctan2(1.0, 2.0)), True)
+                 for s in scans]
+    np.testing.assert_allclose(np.array(fast), np.array([e.numpy() for e in eager]),
+                               rtol=1e-5, atol=1e-6)
