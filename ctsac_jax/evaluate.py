@@ -16,6 +16,7 @@ trajectories.png (each world with every method's runs drawn over it).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -33,22 +34,21 @@ from envs.nav_env import NavEnv
 PLANNER_NAMES = ("rrt_star_dwa", "far")
 
 
-_ROLLOUTS = {}
-
-
 def rollout_policy(env: NavEnv, bank, world: int, agent, params, keys, max_steps: int, T: int):
     """All runs of one world at once; a finished run is frozen. Returns numpy arrays.
     The jitted rollout is built once per (env, agent, length) and takes the world as data."""
     R = keys.shape[0]
-    sig = (id(env), id(agent), max_steps, T)
-    if sig not in _ROLLOUTS:
-        _ROLLOUTS[sig] = (env, agent, jax.jit(_make_rollout(env, agent, max_steps, T)))
-    f = _ROLLOUTS[sig][2]
+    f = _compiled_rollout(env, agent, max_steps, T)
     out, traj, start = f(bank, jnp.asarray(world, jnp.int32), params, keys)
     out = {k: np.asarray(v) for k, v in out.items()}
     traj = np.concatenate([np.asarray(start)[None], np.asarray(traj)], 0).transpose(1, 0, 2)
     lengths = np.where(out["steps"] > 0, out["steps"], max_steps).astype(int)
     return out, [traj[i, : lengths[i] + 1] for i in range(R)]
+
+
+@functools.lru_cache(maxsize=8)  # env and agent hash by identity
+def _compiled_rollout(env: NavEnv, agent, max_steps: int, T: int):
+    return jax.jit(_make_rollout(env, agent, max_steps, T))
 
 
 def _make_rollout(env: NavEnv, agent, max_steps: int, T: int):

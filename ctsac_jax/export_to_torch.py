@@ -169,11 +169,6 @@ def check_parity(agent, actor_params, policy: tp.NavPolicy, batch: int = 8, seed
     return dict(action=d_act, log_std=d_ls)
 
 
-def _first_line(e: Exception) -> str:
-    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
-    return (lines[0] if lines else type(e).__name__)[:200]
-
-
 def export_onnx(policy: tp.NavPolicy, path: str) -> str:
     """The actor alone (batch 1) as ONNX; returns a message (skipped when onnx is absent)."""
     import importlib.util
@@ -190,7 +185,7 @@ def export_onnx(policy: tp.NavPolicy, path: str) -> str:
         torch.onnx.export(policy.module, (obs, torch.zeros_like(seg)), path,
                           input_names=["obs_seq", "seg"], output_names=["mu", "log_std"])
     except Exception as e:  # exporter errors are long; keep the first line
-        raise ExportError(f"ONNX export failed: {_first_line(e)}") from None
+        raise ExportError(f"ONNX export failed: {tp.first_line(e)}") from None
     return f"wrote {path}"
 
 
@@ -254,7 +249,7 @@ def export(path: str, out: str | None = None, torchscript: str | bool | None = N
             try:
                 policy.save_torchscript(ts)
             except RuntimeError as e:  # a TorchScript compiler error (multi-line)
-                raise ExportError(f"TorchScript export failed: {_first_line(e)}") from None
+                raise ExportError(f"TorchScript export failed: {tp.first_line(e)}") from None
             written["torchscript"] = ts
     except OSError as e:
         raise ExportError(f"cannot write {e.filename or out}: {e.strerror or e}") from None

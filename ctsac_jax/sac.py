@@ -59,12 +59,11 @@ class SAC:
         self.actor_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(2))
         self.critic_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(3))
         self.alpha_tx = optax.adam(a.lr)
+        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
+        self._jit_init = jax.jit(self._init)
 
     # ---- parameters -----------------------------------------------------------------------
     def init(self, key) -> SACState:
-        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
-        if not hasattr(self, "_jit_init"):
-            self._jit_init = jax.jit(self._init)
         return self._jit_init(key)
 
     def _init(self, key) -> SACState:

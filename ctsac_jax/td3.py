@@ -35,11 +35,10 @@ class TD3:
         self.critic_net = MLPNet(out=1, hidden=tuple(a.td3_hidden), dtype=dtype)
         self.actor_tx = optax.adam(a.lr)
         self.critic_tx = optax.adam(a.lr)
+        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
+        self._jit_init = jax.jit(self._init)
 
     def init(self, key) -> TD3State:
-        # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
-        if not hasattr(self, "_jit_init"):
-            self._jit_init = jax.jit(self._init)
         return self._jit_init(key)
 
     def _init(self, key) -> TD3State:

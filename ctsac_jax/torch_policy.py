@@ -365,6 +365,13 @@ class ScanPolicy(nn.Module):
 
 
 # ---- the Python front end -------------------------------------------------------------------
+def first_line(e: Exception) -> str:
+    """The first non-blank line of an exception's text (at most 200 characters), for one-line
+    errors; the exception's type name when it has no text."""
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return (lines[0] if lines else type(e).__name__)[:200]
+
+
 def _vector(x, name: str) -> Tensor:
     t = torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x)
     if t.ndim != 1:
@@ -378,15 +385,27 @@ class NavPolicy:
     def __init__(self, module: ScanPolicy, config: dict):
         self.module = module.eval().requires_grad_(False)  # inference only, also once scripted
         self.config = dict(config)
+        self._script = None
         self._step = None
 
+    def scripted(self):
+        """TorchScript of the module, compiled once; it shares the weights and the history
+        buffers with the eager module."""
+        if self._script is None:
+            import warnings
+
+            with warnings.catch_warnings():  # recent torch flags torch.jit as deprecated, yet
+                warnings.simplefilter("ignore", DeprecationWarning)  # libtorch loads it
+                self._script = torch.jit.script(self.module)
+        return self._script
+
     def _fast_step(self):
-        # TorchScript of the same module (it shares the weights and the history buffers): at
-        # batch 1 it halved the decision time on a CPU (1.8 -> 1.0 ms, compact). Built on the
-        # first decision, so loading stays cheap; the eager module is the fallback.
+        # The scripted step cut the batch-1 decision on a CPU from 1.63 to 1.06 ms (compact,
+        # docs/BENCHMARKS.md). Built on the first decision, so loading stays cheap; the eager
+        # module is the fallback.
         if self._step is None:
             try:
-                self._step = torch.jit.script(self.module).step
+                self._step = self.scripted().step
             except Exception:  # an older torch that cannot script it: same result, slower
                 self._step = self.module.step
         return self._step
@@ -471,11 +490,7 @@ class NavPolicy:
 
     def save_torchscript(self, path: str):
         """A TorchScript file of ScanPolicy for libtorch (C++/ROS): torch::jit::load(path)."""
-        import warnings
-
-        with warnings.catch_warnings():  # recent torch flags torch.jit as deprecated, yet
-            warnings.simplefilter("ignore", DeprecationWarning)  # it is what libtorch loads
-            torch.jit.save(torch.jit.script(self.module), path)
+        torch.jit.save(self.scripted(), path)
 
     def benchmark(self, reps: int = 200, threads: int = 1, n_beams: int = 360,
                   seed: int = 0) -> dict:
@@ -531,8 +546,7 @@ def load_policy(path: str) -> NavPolicy:
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle, zip and weights-only errors of a file that is not ours
-        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
-        raise PolicyFileError(f"{path}: not a readable torch file ({msg})") from None
+        raise PolicyFileError(f"{path}: not a readable torch file ({first_line(e)})") from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise PolicyFileError(f"{path}: not a ctsac-jax policy file (no '{FORMAT}' header)")
     if blob.get("version") != VERSION:
@@ -543,5 +557,4 @@ def load_policy(path: str) -> NavPolicy:
     except KeyError as e:
         raise PolicyFileError(f"{path}: the policy config lacks {e}") from None
     except (ValueError, RuntimeError) as e:  # unknown architecture, weights of another shape
-        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
-        raise PolicyFileError(f"{path}: {msg}") from None
+        raise PolicyFileError(f"{path}: {first_line(e)}") from None

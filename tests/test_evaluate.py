@@ -7,6 +7,7 @@ import os
 import jax
 import numpy as np
 import pytest
+from run_folders import write_run
 
 from ctsac_jax import config as C
 from ctsac_jax import evaluate as E
@@ -42,19 +43,12 @@ def test_summary_counts_outcomes():
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """A run folder with an untrained compact policy (what evaluate and export read)."""
-    from ctsac_jax.checkpoint import Checkpointer
     from ctsac_jax.trainer import make_agent
 
-    d = str(tmp_path_factory.mktemp("run"))
     cfg = C.validate(C.load("smoke"))
-    with open(os.path.join(d, "config.json"), "w") as f:
-        json.dump(C.to_dict(cfg), f)
     agent = make_agent(cfg, cfg.env.obs_size)
     st = agent.init(jax.random.PRNGKey(0))
-    ck = Checkpointer(d)
-    ck.save(1, {"actor": st.actor}, {}, policy=dict(actor=st.actor))
-    ck.close()
-    return d
+    return write_run(tmp_path_factory.mktemp("run"), cfg, st.actor, step=1)
 
 
 def test_evaluate_a_checkpoint_and_a_planner_on_the_test_worlds(run_dir, tmp_path):

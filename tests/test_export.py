@@ -11,12 +11,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import run_folders
 import torch
 
 from ctsac_jax import config as C
 from ctsac_jax import export_to_torch as ex
 from ctsac_jax import torch_policy as tp
-from ctsac_jax.checkpoint import Checkpointer
 from ctsac_jax.config import AgentConfig
 from ctsac_jax.policy_io import PolicyLoadError
 from ctsac_jax.sac import SAC
@@ -212,14 +212,7 @@ SOURCES = ["compact", pytest.param("smoke", marks=pytest.mark.slow)]
 
 def write_run(tmp, agent_cfg, params, step=3):
     """A run folder of our own: config.json and a checkpoint whose policy item holds params."""
-    os.makedirs(tmp, exist_ok=True)
-    cfg = C.Config(agent=agent_cfg)
-    with open(os.path.join(tmp, "config.json"), "w") as f:
-        json.dump(C.to_dict(cfg), f)
-    ck = Checkpointer(tmp)
-    ck.save(step, dict(step=np.zeros((), np.int32)), {}, policy=dict(actor=params))
-    ck.close()
-    return str(tmp)
+    return run_folders.write_run(tmp, C.Config(agent=agent_cfg), params, step)
 
 
 # ---- parity of the networks ------------------------------------------------------------------
