@@ -7,5 +7,5 @@ def get_config():
     if jax.default_backend() == "cpu":
         from cpu import get_config as cfg
     else:
-        from ctsac_compact import get_config as cfg
+        from ctsac_gpu import get_config as cfg
     return cfg()

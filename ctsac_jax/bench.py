@@ -191,45 +191,59 @@ def bench_raycast(n=16384, unrolls=(1, 4, 8, 32), iters=(32,)):
 
 
 def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robots=(),
-                dtype=None, reps=10):
+                dtype=None, reps=10, configs=()):
+    """Isolated SAC update times. `sizes`: (name, embed) of the paper's architecture;
+    `configs`: (config name, [batches]) whose agent section is timed as it is, at each batch."""
+    import dataclasses
+
+    from ctsac_jax import config as config_mod
     from ctsac_jax.config import AgentConfig, Config, TrainConfig, validate
     from ctsac_jax.sac import SAC
     from envs.config import EnvConfig
 
     out = dict(device=_device_name(), updates=[], chunks=[])
+    todo = []
     for name, E in sizes:
         for B in batches:
             kw = dict(embed=E, batch_size=B)
             if dtype:
                 kw["compute_dtype"] = dtype
-            a = AgentConfig(**kw)
-            sac = SAC(a, 36)
-            st = sac.init(jax.random.PRNGKey(0))
-            T = a.history
-            rng = np.random.default_rng(0)
-            batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, 36)), jnp.float32),
-                         first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.05),
-                         action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
-                         reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
-                         term=jnp.zeros((B, T), bool), trunc=jnp.zeros((B, T), bool))
-            upd = jax.jit(sac.update)
-            t = time.perf_counter()
-            c = upd.lower(st, batch, jax.random.PRNGKey(1), 1.0).compile()
-            comp = time.perf_counter() - t
+            todo.append((name, AgentConfig(**kw)))
+    for name, bs in configs:
+        a0 = config_mod.load(name).agent
+        for B in bs:
+            todo.append((name, dataclasses.replace(a0, batch_size=B, **(
+                dict(compute_dtype=dtype) if dtype else {}))))
+    for name, a in todo:
+        E, B = a.embed, a.batch_size
+        sac = SAC(a, 36)
+        st = sac.init(jax.random.PRNGKey(0))
+        T = a.history
+        rng = np.random.default_rng(0)
+        batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, 36)), jnp.float32),
+                     first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.05),
+                     action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
+                     reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
+                     term=jnp.zeros((B, T), bool), trunc=jnp.zeros((B, T), bool))
+        upd = jax.jit(sac.update)
+        t = time.perf_counter()
+        c = upd.lower(st, batch, jax.random.PRNGKey(1), 1.0).compile()
+        comp = time.perf_counter() - t
 
-            # The compiled update itself, chained as the trainer chains it: one compile per size
-            # (a second, scanned copy doubled the compile time on the GPU and never finished).
-            st, _ = _sync(c(st, batch, jax.random.PRNGKey(2), 1.0))
-            keys = jax.random.split(jax.random.PRNGKey(3), reps)
-            t = time.perf_counter()
-            for k in keys:
-                st, _ = c(st, batch, k, 1.0)
-            _sync(st)
-            sec = (time.perf_counter() - t) / reps
-            out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
-                                       ms_per_update=1000 * sec, updates_per_s=1 / sec,
-                                       compile_s=comp))
-            print(json.dumps(out["updates"][-1]), flush=True)  # a killed run keeps its rows
+        # The compiled update itself, chained as the trainer chains it: one compile per size
+        # (a second, scanned copy doubled the compile time on the GPU and never finished).
+        st, _ = _sync(c(st, batch, jax.random.PRNGKey(2), 1.0))
+        keys = jax.random.split(jax.random.PRNGKey(3), reps)
+        t = time.perf_counter()
+        for k in keys:
+            st, _ = c(st, batch, k, 1.0)
+        _sync(st)
+        sec = (time.perf_counter() - t) / reps
+        out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
+                                   critic=a.critic_network or a.network, history=a.history,
+                                   ms_per_update=1000 * sec, updates_per_s=1 / sec,
+                                   compile_s=comp))
+        print(json.dumps(out["updates"][-1]), flush=True)  # a killed run keeps its rows
     for name, E, n, g in robots:
         from ctsac_jax.trainer import Trainer
 
@@ -307,6 +321,8 @@ def main(argv=None):
     ap.add_argument("--sizes", nargs="*", default=None, help="name:embed, e.g. compact:128")
     ap.add_argument("--batches", type=int, nargs="*", default=[256])
     ap.add_argument("--dtype", default=None, choices=("float32", "bfloat16"))
+    ap.add_argument("--configs", nargs="*", default=[],
+                    help="time the update of these configs' agents: NAME:B1,B2,... (batches)")
     ap.add_argument("--chunks", nargs="*", default=[],
                     help="training-chunk throughput: name:embed:robots:grad_steps")
     ap.add_argument("--json", default=None)
@@ -321,7 +337,10 @@ def main(argv=None):
     elif a.what == "train":
         chunks = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2]),
                    int(c.split(":")[3])) for c in a.chunks]
-        res = bench_train(sizes, a.batches, chunks, a.dtype)
+        configs = [(c.split(":")[0], [int(b) for b in c.split(":")[1].split(",")])
+                   for c in a.configs]
+        res = bench_train(sizes if (a.sizes or not configs) else [], a.batches, chunks, a.dtype,
+                          configs=configs)
     else:
         res = bench_latency(sizes)
     _print(res)

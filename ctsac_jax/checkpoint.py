@@ -18,8 +18,9 @@ class Checkpointer:
 
     def save(self, step: int, state, progress: dict, policy=None):
         """Saves the state and, as a separate small item, the policy parameters (what
-        evaluation and export read without building the trainer)."""
-        items = dict(state=ocp.args.StandardSave(state))
+        evaluation and export read without building the trainer). state None: the policy
+        alone (a folder to evaluate or export, not to resume)."""
+        items = {} if state is None else dict(state=ocp.args.StandardSave(state))
         if policy is not None:
             items["policy"] = ocp.args.StandardSave(policy)
         self.mngr.save(step, args=ocp.args.Composite(**items))

@@ -30,6 +30,10 @@ class AgentConfig:
     ff_mult: int = 4
     dropout: float = 0.1
     mlp_hidden: Tuple[int, ...] = (256, 256)  # (ours) CSAC widths
+    # Critics (V, Q1, Q2): "" = the actor's network (the paper); "history_mlp" (ours) reads the
+    # T-step window as one vector through LayerNorm layers of critic_hidden widths.
+    critic_network: str = ""
+    critic_hidden: Tuple[int, ...] = (512, 512)
     compute_dtype: str = "float32"  # "bfloat16" runs the matrix products in bf16
     log_std_min: float = -10.0
     log_std_max: float = 2.0
@@ -156,6 +160,10 @@ def validate(cfg: Config) -> Config:
 
     need(a.algo in ("sac", "td3"), "agent.algo", "must be 'sac' or 'td3'")
     need(a.network in ("transformer", "mlp"), "agent.network", "must be 'transformer' or 'mlp'")
+    need(a.critic_network in ("", "transformer", "mlp", "history_mlp"), "agent.critic_network",
+         "must be '' (as agent.network), 'transformer', 'mlp' or 'history_mlp'")
+    need(len(a.critic_hidden) >= 1 and min(a.critic_hidden) >= 1, "agent.critic_hidden",
+         "must list positive widths")
     need(a.history >= 1, "agent.history", "must be >= 1")
     need(a.embed >= 8, "agent.embed", "must be >= 8")
     need(a.heads >= 1 and a.embed % a.heads == 0, "agent.heads", "must divide agent.embed")

@@ -2,11 +2,18 @@
 
 Stage j holds levels 1..j; a reset draws level i with probability i^2 / sum_{k<=j} k^2
 ('review', CTSAC), only level j ('switch', C-TSAC), or only the final level ('none', TSAC).
-The success history holds the outcomes of the last `window` episodes that began in the current
-stage (episodes still running from an earlier stage are not counted); with thousands of robots
-many episodes end in one iteration and all of them enter, in robot order. The stage advances
-when at least `min_episodes` are logged and their success rate exceeds beta; on the last stage
-a rate above `stop_rate` ends training.
+The stage advances when the success rate over the recent `window` episodes of the stage
+exceeds beta (once at least `min_episodes` are in the window); on the last stage a rate above
+`stop_rate` ends training.
+
+Which episodes are "the recent ones" matters with many robots. With one robot, episodes end in
+the order they start, and the last `window` to end are an unbiased sample. With thousands,
+the first episodes to end after a stage switch are the short ones (quick collisions, close
+goals), so a window of the last episodes to *end* is biased by episode length. Here every
+episode gets a ticket when it starts; the window holds the `window` most recent tickets of the
+stage below the oldest episode of the stage still running, so it is a run of consecutive
+starts, all finished: which episodes it holds does not depend on how they end. With one robot
+this is exactly the original window. Episodes that began in an earlier stage are not counted.
 """
 
 from __future__ import annotations
@@ -19,19 +26,35 @@ import jax.numpy as jnp
 @flax.struct.dataclass
 class Curriculum:
     stage: jax.Array  # int32, 1-based
-    hist: jax.Array  # (window,) bool
-    ptr: jax.Array  # int32 next slot
-    count: jax.Array  # int32 outcomes logged in this stage (<= window)
+    ring_ticket: jax.Array  # (R,) int32 ticket whose outcome slot ticket % R holds, -1 = none
+    ring_success: jax.Array  # (R,) bool
+    robot_ticket: jax.Array  # (N,) int32 ticket of each robot's running episode
+    next_ticket: jax.Array  # int32 tickets issued so far
+    stage_first: jax.Array  # int32 first ticket of the current stage
+    count: jax.Array  # int32 episodes in the window (<= window)
+    rate: jax.Array  # float32 success rate over the window
     n_e: jax.Array  # int32 episodes completed in this stage (eq. 8)
     finished: jax.Array  # bool: last stage passed stop_rate
     switches: jax.Array  # int32 stage changes so far
 
 
-def init(cfg, n_levels: int) -> Curriculum:
+def ring_size(window: int, robots: int) -> int:
+    """Outcomes kept: the window plus room for robots that cycle through many short episodes
+    while one long episode holds the window back (16 each); if that is exceeded, the oldest
+    outcomes of the window are lost and it holds fewer episodes, still unbiased."""
+    return window + 16 * robots
+
+
+def init(cfg, n_levels: int, robots: int) -> Curriculum:
     stage = n_levels if cfg.mode == "none" else cfg.start_stage
     i0 = jnp.zeros((), jnp.int32)
-    return Curriculum(stage=jnp.asarray(stage, jnp.int32), hist=jnp.zeros(cfg.window, bool),
-                      ptr=i0, count=i0, n_e=i0, finished=jnp.zeros((), bool), switches=i0)
+    R = ring_size(cfg.window, robots)
+    return Curriculum(stage=jnp.asarray(stage, jnp.int32),
+                      ring_ticket=jnp.full((R,), -1, jnp.int32), ring_success=jnp.zeros(R, bool),
+                      robot_ticket=jnp.arange(robots, dtype=jnp.int32),
+                      next_ticket=jnp.asarray(robots, jnp.int32), stage_first=i0, count=i0,
+                      rate=jnp.zeros((), jnp.float32), n_e=i0, finished=jnp.zeros((), bool),
+                      switches=i0)
 
 
 def level_probs(cur: Curriculum, mode: str, n_levels: int):
@@ -45,34 +68,44 @@ def level_probs(cur: Curriculum, mode: str, n_levels: int):
 
 
 def success_rate(cur: Curriculum):
-    valid = jnp.arange(cur.hist.shape[0]) < cur.count
-    return jnp.sum(cur.hist & valid) / jnp.maximum(cur.count, 1)
+    return cur.rate
 
 
-def update(cur: Curriculum, ended, success, counted, cfg, n_levels: int):
-    """Logs this iteration's ended episodes; returns (curriculum, switched)."""
-    W = cur.hist.shape[0]
-    m = ended & counted
-    n = jnp.sum(m).astype(jnp.int32)
-    rank = jnp.cumsum(m) - 1
-    keep = m & (rank >= n - W)
-    slot = jnp.where(keep, (cur.ptr + rank) % W, W)
-    hist = cur.hist.at[slot].set(success, mode="drop")
-    cur = cur.replace(hist=hist, ptr=(cur.ptr + n) % W, count=jnp.minimum(cur.count + n, W),
-                      n_e=cur.n_e + n)
-    rate = success_rate(cur)
-    enough = cur.count >= cfg.min_episodes
+def update(cur: Curriculum, ended, success, cfg, n_levels: int):
+    """Logs this iteration's ended episodes (ended, success: (N,) bool; every ended robot starts
+    a new episode, drawn from the stage before this update); returns (curriculum, switched)."""
+    R, W = cur.ring_ticket.shape[0], cfg.window
+    in_stage = cur.robot_ticket >= cur.stage_first
+    slot = jnp.where(ended, cur.robot_ticket % R, R)
+    ring_ticket = cur.ring_ticket.at[slot].set(cur.robot_ticket, mode="drop")
+    ring_success = cur.ring_success.at[slot].set(success, mode="drop")
+    n_e = cur.n_e + jnp.sum(ended & in_stage).astype(jnp.int32)
+    # The new episodes get the next tickets, in robot order.
+    rank = jnp.cumsum(ended) - 1
+    robot_ticket = jnp.where(ended, cur.next_ticket + rank, cur.robot_ticket).astype(jnp.int32)
+    next_ticket = cur.next_ticket + jnp.sum(ended).astype(jnp.int32)
+    running = robot_ticket >= cur.stage_first
+    oldest = jnp.min(jnp.where(running, robot_ticket, next_ticket))
+    lo = jnp.maximum(cur.stage_first, oldest - W)
+    win = (ring_ticket >= lo) & (ring_ticket < oldest)
+    count = jnp.sum(win).astype(jnp.int32)
+    rate = jnp.sum(win & ring_success) / jnp.maximum(count, 1)
+    enough = count >= cfg.min_episodes
     last = cur.stage >= n_levels
     advance = enough & (rate > cfg.beta) & ~last & (cfg.mode != "none")
     done = enough & (rate > cfg.stop_rate) & last
     z = jnp.zeros((), jnp.int32)
-    cur = cur.replace(stage=cur.stage + advance.astype(jnp.int32),
-                      hist=jnp.where(advance, False, cur.hist), ptr=jnp.where(advance, z, cur.ptr),
-                      count=jnp.where(advance, z, cur.count), n_e=jnp.where(advance, z, cur.n_e),
-                      finished=cur.finished | done, switches=cur.switches + advance)
+    cur = cur.replace(stage=cur.stage + advance.astype(jnp.int32), ring_ticket=ring_ticket,
+                      ring_success=ring_success, robot_ticket=robot_ticket,
+                      next_ticket=next_ticket,
+                      stage_first=jnp.where(advance, next_ticket, cur.stage_first),
+                      count=jnp.where(advance, z, count),
+                      rate=jnp.where(advance, 0.0, rate).astype(jnp.float32),
+                      n_e=jnp.where(advance, z, n_e), finished=cur.finished | done,
+                      switches=cur.switches + advance)
     return cur, advance
 
 
-def temperature(cur: Curriculum, alpha0: float, decay: float):
+def temperature(cur: Curriculum, alpha0, decay: float):
     """Eq. 8: alpha = alpha0 / (1 + tau * n_e)."""
     return alpha0 / (1.0 + decay * cur.n_e.astype(jnp.float32))

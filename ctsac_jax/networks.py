@@ -6,10 +6,15 @@ ids (B, T) to per-step outputs (B, T, out). Step t attends to steps k <= t of it
 (the original code's defect: it attended across the batch).
 
 Heads (Fig. 5): the per-step feature is the mean of the Transformer's outputs over the visible
-sequence, concatenated with the step's own input embedding, then two FC layers. Acting (Actor
-Select) reads the last step of the robot's history; learning (Actor Improve) reads every step
-of a replayed sequence. Using the causal running mean for both makes Actor Select on a history
-ending at t equal Actor Improve at step t, so the policy that acts is the one being improved.
+sequence, concatenated with the step's own input embedding, then two FC layers.
+
+Acting and learning run the same function on the same input: the T observations that end at
+the current step (left-padded where the robot has fewer), read at the last position. Acting
+(Actor Select) gets the robot's history; learning (Actor Improve) gets a replayed window of T
+steps ending at the transition being learned, the T-1 steps before it a burn-in whose outputs
+take no loss (sac.py). The current step therefore always sits at position T-1 and sees the
+same past steps in both, so the policy that acts is exactly the policy being improved (tested
+in tests/test_networks.py on a robot's real history).
 """
 
 from __future__ import annotations
@@ -156,9 +161,34 @@ class MLPNet(nn.Module):
         return nn.Dense(self.out, dtype=jnp.float32, name="out")(h).astype(jnp.float32)
 
 
-def make_net(agent_cfg, out: int) -> nn.Module:
+class HistoryMLPNet(nn.Module):
+    """(ours) A critic that reads the whole T-step window as one flat vector: the steps the last
+    one sees (same episode) with a visibility bit, others zeroed; LayerNorm after every hidden
+    layer (as FastTD3's critics). Output only for the last step: (B, 1, out)."""
+
+    out: int
+    hidden: Sequence[int] = (512, 512)
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x, seg, train=False):
+        vis = (seg == seg[..., -1:]).astype(jnp.float32)[..., None]  # (B, T, 1)
+        h = jnp.concatenate([x * vis, vis], -1).reshape(x.shape[:-2] + (-1,))
+        h = h.astype(self.dtype)
+        for i, n in enumerate(self.hidden):
+            h = nn.Dense(n, dtype=self.dtype, name=f"fc{i}")(h)
+            h = nn.relu(nn.LayerNorm(dtype=jnp.float32, name=f"ln{i}")(h))
+        return nn.Dense(self.out, dtype=jnp.float32, name="out")(h)[..., None, :].astype(
+            jnp.float32)
+
+
+def make_net(agent_cfg, out: int, kind: str | None = None) -> nn.Module:
+    """The actor's network (kind None: agent.network) or a critic's (kind: agent's critic)."""
     dtype = jnp.dtype(agent_cfg.compute_dtype)
-    if agent_cfg.network == "transformer":
+    kind = kind or agent_cfg.network
+    if kind == "history_mlp":
+        return HistoryMLPNet(out=out, hidden=tuple(agent_cfg.critic_hidden), dtype=dtype)
+    if kind == "transformer":
         return TransformerNet(out=out, embed=agent_cfg.embed, heads=agent_cfg.heads,
                               enc_layers=agent_cfg.enc_layers, dec_layers=agent_cfg.dec_layers,
                               ff_mult=agent_cfg.ff_mult, dropout=agent_cfg.dropout, dtype=dtype)

@@ -54,3 +54,40 @@ def load(path: str):
     finally:
         ck.close()
     return cfg, agent, pol["actor"], step
+
+
+def save(dst: str, cfg, actor, step: int) -> str:
+    """Writes a policy folder: config.json and checkpoints/STEP holding the actor alone (no
+    training state: a few MB). evaluate and ctsac-export accept it like a run folder."""
+    from ctsac_jax import config as config_mod
+    from ctsac_jax.checkpoint import Checkpointer
+
+    os.makedirs(dst, exist_ok=True)
+    with open(os.path.join(dst, "config.json"), "w") as f:
+        json.dump(config_mod.to_dict(cfg), f, indent=1)
+    ck = Checkpointer(dst)
+    ck.save(int(step), None, {}, policy=dict(actor=actor))
+    ck.close()
+    return dst
+
+
+def main(argv=None):
+    """`python -m ctsac_jax.policy_io RUN_DIR DST`: copies a run's trained policy (its latest
+    checkpoint, or RUN_DIR/checkpoints/STEP) to DST without the training state."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m ctsac_jax.policy_io", description=main.__doc__)
+    ap.add_argument("run"), ap.add_argument("dst")
+    a = ap.parse_args(argv)
+    try:
+        cfg, _, actor, step = load(a.run)
+    except PolicyLoadError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"policy of {a.run} (step {step}) -> {save(a.dst, cfg, actor, step)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -63,7 +63,12 @@ def sample(rb: Replay, key, batch: int, T: int):
     robot = jax.random.randint(k1, (batch,), 0, rb.robots)
     span = jnp.maximum(rb.size - T, 1)  # window starts among the oldest size - T rows
     offset = jax.random.randint(k2, (batch,), 0, span)
-    start = rb.ptr - rb.size + offset
+    return window(rb, rb.ptr - rb.size + offset, robot, T)
+
+
+def window(rb: Replay, start, robot, T: int):
+    """The windows of T+1 rows from row `start` (B,) (any integer, taken modulo the rows) of
+    robot `robot` (B,)."""
     rows = (start[:, None] + jnp.arange(T + 1)[None, :]) % rb.rows  # (B, T+1)
     r = robot[:, None]
     tr = rows[:, :T]

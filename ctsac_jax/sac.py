@@ -1,15 +1,23 @@
 """SAC as the paper writes it (III-B): actor, V, V target, twin Q (minimum), as pure functions.
 
-Losses on replayed windows of T steps (every step of a window is a transition):
-  Q_i:  1/2 (Q_i(s, a) - [r + gamma * (1 - term) * V_target(s')])^2, except at time-outs, whose
+Each replayed window holds T+1 steps of one robot; the transition learned is the last one (from
+step T-1 to T), and the T-1 steps before it are burn-in: they form the history the networks
+read, exactly as when acting (networks.py), and take no loss.
+  Q_i:  1/2 (Q_i(h, a) - [r + gamma * (1 - term) * V_target(h')])^2, except at time-outs, whose
         successor is not stored (they are masked, not treated as terminal);
-  V:    1/2 (V(s) - [min_i Q_i(s, a~) - alpha * log pi(a~|s)])^2;
-  actor: alpha * log pi(a~|s) - min_i Q_i(s, a~).
+  V:    1/2 (V(h) - [min_i Q_i(h, a~) - alpha * log pi(a~|h)])^2;
+  actor: alpha * log pi(a~|h) - min_i Q_i(h, a~).
+h is the window of T observations ending at the current step (for Q, with the stored actions
+of the burn-in steps and the action being scored at the last step); h' the window one step on.
 Fusion (small models are launch-bound): V, V target, Q1, Q2 share one architecture (V reads a
 zero action) and run as one vmapped network over six (parameters, input) pairs, including the
 stop-gradient copies of Q1, Q2 that score the actor's actions; one backward pass serves all
 losses. Dropout is on in the networks being fitted and off in V target and in the Q copies that
 form the targets and the actor objective.
+
+The scalar settings (learning rate, tau, gamma, reward scale, temperature) live in the state
+(`hp`), not in the compiled code, so that one program trains agents with different settings
+side by side under `jax.vmap` (ctsac_jax/sweep.py).
 """
 
 from __future__ import annotations
@@ -35,6 +43,20 @@ class SACState:
     log_alpha: jax.Array
     alpha_opt: optax.OptState
     step: jax.Array
+    hp: dict  # scalar settings, see hyper()
+
+
+AGENT_HYPER = ("lr", "tau", "gamma", "reward_scale", "alpha0", "target_entropy")
+
+
+def hyper(agent_cfg) -> dict:
+    """The agent's scalar settings as arrays (a pytree that jax.vmap can batch)."""
+    return {k: jnp.asarray(getattr(agent_cfg, k), jnp.float32) for k in AGENT_HYPER}
+
+
+def scaled(updates, lr):
+    """Optimiser updates computed with learning rate 1, times the (traced) rate."""
+    return jax.tree.map(lambda u: u * lr, updates)
 
 
 def _decay_mask(min_ndim):
@@ -55,18 +77,19 @@ class SAC:
         self.cfg = a = agent_cfg
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor_net = networks.make_net(a, 2 * act_dim)
-        self.critic_net = networks.make_net(a, 1)
-        self.actor_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(2))
-        self.critic_tx = optax.adamw(a.lr, weight_decay=a.weight_decay, mask=_decay_mask(3))
-        self.alpha_tx = optax.adam(a.lr)
+        self.critic_net = networks.make_net(a, 1, a.critic_network or a.network)
+        # Learning rate 1 here, the state's hp["lr"] applied in update(): see scaled().
+        self.actor_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(2))
+        self.critic_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(3))
+        self.alpha_tx = optax.adam(1.0)
         # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
         self._jit_init = jax.jit(self._init)
 
     # ---- parameters -----------------------------------------------------------------------
-    def init(self, key) -> SACState:
-        return self._jit_init(key)
+    def init(self, key, hp: dict | None = None) -> SACState:
+        return self._jit_init(key, hyper(self.cfg) if hp is None else hp)
 
-    def _init(self, key) -> SACState:
+    def _init(self, key, hp) -> SACState:
         T, D, A = self.cfg.history, self.obs_dim, self.act_dim
         k1, k2 = jax.random.split(key)
         seg = jnp.zeros((1, T), jnp.int32)
@@ -74,11 +97,11 @@ class SAC:
         critic = jax.vmap(lambda k: self.critic_net.init(k, jnp.zeros((1, T, D + A)), seg)[
             "params"])(jax.random.split(k2, 3))
         v_target = jax.tree.map(lambda p: p[0], critic)
-        log_alpha = jnp.asarray(jnp.log(max(self.cfg.alpha0, 1e-8)), jnp.float32)
+        log_alpha = jnp.log(jnp.maximum(hp["alpha0"], 1e-8)).astype(jnp.float32)
         return SACState(actor=actor, critic=critic, v_target=v_target,
                         actor_opt=self.actor_tx.init(actor), critic_opt=self.critic_tx.init(critic),
                         log_alpha=log_alpha, alpha_opt=self.alpha_tx.init(log_alpha),
-                        step=jnp.zeros((), jnp.int32))
+                        step=jnp.zeros((), jnp.int32), hp=dict(hp))
 
     # ---- acting ---------------------------------------------------------------------------
     def policy_out(self, actor_params, obs_seq, seg, train=False, rngs=None):
@@ -88,32 +111,44 @@ class SAC:
     def policy_params(self, state: SACState):
         return state.actor
 
-    def act(self, actor_params, obs_seq, first, valid, key, env_steps=0, deterministic=False):
-        """Actor Select: actions (N, A) from each robot's last T observations."""
+    def select(self, actor_params, obs_seq, first, valid):
+        """Actor Select: (mu, log_std) (N, A) from each robot's last T observations."""
         mu, log_std = self.policy_out(actor_params, obs_seq, segment_ids(first, valid))
-        mu, log_std = mu[:, -1], log_std[:, -1]
+        return mu[:, -1], log_std[:, -1]
+
+    def act(self, actor_params, obs_seq, first, valid, key, robot_steps=0, deterministic=False):
+        """Actions (N, A) from each robot's last T observations (robot_steps: unused by SAC)."""
+        mu, log_std = self.select(actor_params, obs_seq, first, valid)
         if deterministic:
             return jnp.tanh(mu)
         return networks.squashed_gaussian(mu, log_std, key)[0]
+
+    def improve(self, actor_params, batch, train=False, rngs=None):
+        """Actor Improve: (mu, log_std) (B, A) at the learned step of each replayed window,
+        the same function of the same T observations that act() reads when acting there."""
+        T = self.cfg.history
+        seg = segment_ids(batch["first"])[:, :T]
+        mu, log_std = self.policy_out(actor_params, batch["obs"][:, :T], seg, train, rngs)
+        return mu[:, -1], log_std[:, -1]
 
     # ---- learning -------------------------------------------------------------------------
     def alpha(self, state: SACState, alpha_eq8):
         return jnp.exp(state.log_alpha) if self.cfg.temperature == "learned" else alpha_eq8
 
     def _losses(self, actor_p, critic_p, state: SACState, batch, key, alpha):
-        a = self.cfg
-        T = a.history
+        T, hp = self.cfg.history, state.hp
         obs, first = batch["obs"], batch["first"]
         seg_all = segment_ids(first)
-        S, S2 = obs[:, :T], obs[:, 1:]
+        S, S2 = obs[:, :T], obs[:, 1:]  # the history at the current step and one step on
         seg, seg2 = seg_all[:, :T], seg_all[:, 1:]
         k_act, k_drop_a, k_drop_c = jax.random.split(key, 3)
-        mu, log_std = self.policy_out(actor_p, S, seg, True, {"dropout": k_drop_a})
-        pi, logp = networks.squashed_gaussian(mu, log_std, k_act)  # (B, T, A), (B, T)
-        zero_a = jnp.zeros(S.shape[:-1] + (self.act_dim,))
+        mu, log_std = self.improve(actor_p, batch, True, {"dropout": k_drop_a})
+        pi, logp = networks.squashed_gaussian(mu, log_std, k_act)  # (B, A), (B,)
+        acts = batch["action"]  # (B, T, A): the burn-in steps' stored actions, then a_t
+        zero_a = jnp.zeros_like(acts)
         with_a = lambda act: jnp.concatenate([S, act], -1)  # noqa: E731
-        x = jnp.stack([with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(batch["action"]),
-                       with_a(batch["action"]), with_a(pi), with_a(pi)])
+        x = jnp.stack([with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(acts),
+                       with_a(acts), with_a(acts.at[:, -1].set(pi)), with_a(acts.at[:, -1].set(pi))])
         sg = jax.lax.stop_gradient
         pick = lambda i: jax.tree.map(lambda p: p[i], critic_p)  # noqa: E731
         params = jax.tree.map(lambda *p: jnp.stack(p), pick(0), state.v_target, pick(1), pick(2),
@@ -121,14 +156,15 @@ class SAC:
         segs = jnp.stack([seg, seg2, seg, seg, seg, seg])
         train = jnp.array([True, False, True, True, False, False])
         out = jax.vmap(lambda p, xi, si, ti, k: self.critic_net.apply(
-            {"params": p}, xi, si, ti, rngs={"dropout": k})[..., 0])(
+            {"params": p}, xi, si, ti, rngs={"dropout": k})[:, -1, 0])(
             params, x, segs, train, jax.random.split(k_drop_c, 6))
-        v, v_next, q1, q2, q1_pi, q2_pi = out
+        v, v_next, q1, q2, q1_pi, q2_pi = out  # each (B,): the last step of its window
         min_q_pi = jnp.minimum(q1_pi, q2_pi)
         v_goal = sg(min_q_pi - alpha * logp)
         loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
-        y = sg(a.reward_scale * batch["reward"] + a.gamma * (1.0 - batch["term"]) * v_next)
-        mask = 1.0 - batch["trunc"].astype(jnp.float32)
+        term = batch["term"][:, -1].astype(jnp.float32)
+        y = sg(hp["reward_scale"] * batch["reward"][:, -1] + hp["gamma"] * (1.0 - term) * v_next)
+        mask = 1.0 - batch["trunc"][:, -1].astype(jnp.float32)
         loss_q = 0.5 * jnp.sum(mask * ((q1 - y) ** 2 + (q2 - y) ** 2)) / jnp.maximum(mask.sum(), 1)
         loss_pi = jnp.mean(alpha * logp - min_q_pi)
         aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),
@@ -137,30 +173,30 @@ class SAC:
 
     @functools.partial(jax.jit, static_argnums=0)
     def update(self, state: SACState, batch, key, alpha_eq8):
-        a = self.cfg
+        a, hp = self.cfg, state.hp
         alpha = self.alpha(state, alpha_eq8)
-        batch = dict(batch, term=batch["term"].astype(jnp.float32))
         (_, aux), (g_actor, g_critic) = jax.value_and_grad(self._losses, argnums=(0, 1),
                                                            has_aux=True)(
             state.actor, state.critic, state, batch, key, alpha)
         g_actor = clip_per_network(g_actor, a.grad_clip, stacked=False)
         g_critic = clip_per_network(g_critic, a.grad_clip, stacked=True)
         upd, critic_opt = self.critic_tx.update(g_critic, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, upd)
+        critic = optax.apply_updates(state.critic, scaled(upd, hp["lr"]))
         upd, actor_opt_new = self.actor_tx.update(g_actor, state.actor_opt, state.actor)
-        actor_new = optax.apply_updates(state.actor, upd)
+        actor_new = optax.apply_updates(state.actor, scaled(upd, hp["lr"]))
         do_pi = (state.step % a.policy_every) == 0
         pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(do_pi, n, o), new, old)  # noqa
         actor, actor_opt = pick(actor_new, state.actor), pick(actor_opt_new, state.actor_opt)
         do_t = (state.step % a.target_every) == 0
         v_now = jax.tree.map(lambda p: p[0], critic)
-        v_target = jax.tree.map(lambda t, v: jnp.where(do_t, (1 - a.tau) * t + a.tau * v, t),
+        tau = hp["tau"]
+        v_target = jax.tree.map(lambda t, v: jnp.where(do_t, (1 - tau) * t + tau * v, t),
                                 state.v_target, v_now)
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if a.temperature == "learned":
-            g = -(aux["logp"] + a.target_entropy)
+            g = -(aux["logp"] + hp["target_entropy"])
             upd, alpha_opt = self.alpha_tx.update(g, state.alpha_opt, log_alpha)
-            log_alpha = optax.apply_updates(log_alpha, upd)
+            log_alpha = optax.apply_updates(log_alpha, scaled(upd, hp["lr"]))
         aux = dict(aux, alpha=alpha)
         aux.pop("logp")
         return state.replace(actor=actor, critic=critic, v_target=v_target, actor_opt=actor_opt,

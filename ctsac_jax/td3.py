@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import optax
 
 from ctsac_jax.networks import MLPNet
+from ctsac_jax.sac import hyper, scaled
 
 
 @flax.struct.dataclass
@@ -24,6 +25,7 @@ class TD3State:
     actor_opt: optax.OptState
     critic_opt: optax.OptState
     step: jax.Array
+    hp: dict  # scalar settings (sac.hyper)
 
 
 class TD3:
@@ -33,15 +35,15 @@ class TD3:
         dtype = jnp.dtype(a.compute_dtype)
         self.actor_net = MLPNet(out=act_dim, hidden=tuple(a.td3_hidden), dtype=dtype)
         self.critic_net = MLPNet(out=1, hidden=tuple(a.td3_hidden), dtype=dtype)
-        self.actor_tx = optax.adam(a.lr)
-        self.critic_tx = optax.adam(a.lr)
+        self.actor_tx = optax.adam(1.0)  # times the state's hp["lr"] (sac.scaled)
+        self.critic_tx = optax.adam(1.0)
         # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
         self._jit_init = jax.jit(self._init)
 
-    def init(self, key) -> TD3State:
-        return self._jit_init(key)
+    def init(self, key, hp: dict | None = None) -> TD3State:
+        return self._jit_init(key, hyper(self.cfg) if hp is None else hp)
 
-    def _init(self, key) -> TD3State:
+    def _init(self, key, hp) -> TD3State:
         D, A = self.obs_dim, self.act_dim
         k1, k2 = jax.random.split(key)
         actor = self.actor_net.init(k1, jnp.zeros((1, 1, D)))["params"]
@@ -49,7 +51,7 @@ class TD3:
             jax.random.split(k2, 2))
         return TD3State(actor=actor, critic=critic, actor_target=actor, critic_target=critic,
                         actor_opt=self.actor_tx.init(actor), critic_opt=self.critic_tx.init(critic),
-                        step=jnp.zeros((), jnp.int32))
+                        step=jnp.zeros((), jnp.int32), hp=dict(hp))
 
     def policy_params(self, state: TD3State):
         return state.actor
@@ -57,43 +59,47 @@ class TD3:
     def pi(self, actor_params, obs):
         return jnp.tanh(self.actor_net.apply({"params": actor_params}, obs))
 
-    def noise_std(self, env_steps):
+    def noise_std(self, robot_steps):
+        """Exploration noise after `robot_steps` steps of one robot (the trainer passes its
+        iteration count): the source decays it over one robot's 500k steps, so it must not
+        count the steps of all parallel robots together."""
         a = self.cfg
         lo, hi = a.td3_expl_noise[1], a.td3_expl_noise[0]
-        frac = jnp.clip(env_steps / a.td3_expl_decay_steps, 0.0, 1.0)
+        frac = jnp.clip(robot_steps / a.td3_expl_decay_steps, 0.0, 1.0)
         return hi + (lo - hi) * frac
 
-    def act(self, actor_params, obs_seq, first, valid, key, env_steps=0, deterministic=False):
+    def act(self, actor_params, obs_seq, first, valid, key, robot_steps=0, deterministic=False):
         a = self.pi(actor_params, obs_seq[:, -1:])[:, 0]
         if deterministic:
             return a
-        noise = self.noise_std(env_steps) * jax.random.normal(key, a.shape)
+        noise = self.noise_std(robot_steps) * jax.random.normal(key, a.shape)
         return jnp.clip(a + noise, -1.0, 1.0)
 
     @functools.partial(jax.jit, static_argnums=0)
     def update(self, state: TD3State, batch, key, alpha_eq8=None):
-        a = self.cfg
-        T = batch["action"].shape[1]
+        """Learns the last transition of each window (the networks see the current step only)."""
+        a, hp = self.cfg, state.hp
         obs = batch["obs"]
-        S, S2 = obs[:, :T], obs[:, 1:]
-        term = batch["term"].astype(jnp.float32)
-        mask = 1.0 - batch["trunc"].astype(jnp.float32)
-        noise = jnp.clip(a.td3_policy_noise * jax.random.normal(key, batch["action"].shape),
+        S, S2 = obs[:, -2], obs[:, -1]
+        act = batch["action"][:, -1]
+        term = batch["term"][:, -1].astype(jnp.float32)
+        mask = 1.0 - batch["trunc"][:, -1].astype(jnp.float32)
+        noise = jnp.clip(a.td3_policy_noise * jax.random.normal(key, act.shape),
                          -a.td3_noise_clip, a.td3_noise_clip)
         a2 = jnp.clip(self.pi(state.actor_target, S2) + noise, -1.0, 1.0)
-        q = lambda p, s, act: self.critic_net.apply({"params": p}, jnp.concatenate([s, act], -1))[  # noqa
+        q = lambda p, s, ac: self.critic_net.apply({"params": p}, jnp.concatenate([s, ac], -1))[  # noqa
             ..., 0]
         qt = jax.vmap(q, in_axes=(0, None, None))(state.critic_target, S2, a2)
-        y = jax.lax.stop_gradient(a.reward_scale * batch["reward"]
-                                  + a.gamma * (1.0 - term) * jnp.min(qt, 0))
+        y = jax.lax.stop_gradient(hp["reward_scale"] * batch["reward"][:, -1]
+                                  + hp["gamma"] * (1.0 - term) * jnp.min(qt, 0))
 
         def critic_loss(cp):
-            qs = jax.vmap(q, in_axes=(0, None, None))(cp, S, batch["action"])
+            qs = jax.vmap(q, in_axes=(0, None, None))(cp, S, act)
             return 0.5 * jnp.sum(mask * jnp.sum((qs - y) ** 2, 0)) / jnp.maximum(mask.sum(), 1), qs
 
         (loss_q, qs), g = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
         upd, critic_opt = self.critic_tx.update(g, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, upd)
+        critic = optax.apply_updates(state.critic, scaled(upd, hp["lr"]))
 
         def actor_loss(ap):
             q1 = jax.tree.map(lambda p: p[0], critic)
@@ -101,11 +107,12 @@ class TD3:
 
         loss_pi, ga = jax.value_and_grad(actor_loss)(state.actor)
         upd, actor_opt_new = self.actor_tx.update(ga, state.actor_opt, state.actor)
-        actor_new = optax.apply_updates(state.actor, upd)
+        actor_new = optax.apply_updates(state.actor, scaled(upd, hp["lr"]))
         do = (state.step % a.policy_every) == 0
         sel = lambda n, o: jax.tree.map(lambda x, y: jnp.where(do, x, y), n, o)  # noqa: E731
+        tau = hp["tau"]
         soft = lambda t, p: jax.tree.map(  # noqa: E731
-            lambda x, y: jnp.where(do, (1 - a.tau) * x + a.tau * y, x), t, p)
+            lambda x, y: jnp.where(do, (1 - tau) * x + tau * y, x), t, p)
         actor = sel(actor_new, state.actor)
         new = state.replace(actor=actor, actor_opt=sel(actor_opt_new, state.actor_opt),
                             critic=critic, critic_opt=critic_opt,

@@ -5,6 +5,10 @@ One round = `update_every` environment iterations (every robot steps once per it
 followed by `grad_steps` gradient updates; a chunk is `chunk_rounds` rounds. `make_train`
 returns a pure `train(key)` (for jit/vmap over seeds); the command line drives `init` and
 `chunk` from the host, which only logs and checkpoints between chunks.
+
+The scalar settings that change no shape (the agent's learning rate, tau, gamma, temperature,
+reward scale; the reward weights) are data in the state (`hyper`), so `jax.vmap` over
+`init(key, hp)` and `chunk` trains several agents in one compiled program (sweep.py).
 """
 
 from __future__ import annotations
@@ -16,10 +20,10 @@ import jax.numpy as jnp
 from ctsac_jax import curriculum as cur_mod
 from ctsac_jax import replay as rb_mod
 from ctsac_jax.config import Config
-from ctsac_jax.sac import SAC
+from ctsac_jax.sac import SAC, hyper as agent_hyper
 from ctsac_jax.td3 import TD3
 from envs.nav_env import NavEnv
-from envs.reward import TERMS
+from envs.reward import TERMS, weights as reward_weights
 from envs.worlds import WorldBank, build_bank
 
 LOSS_KEYS = {"sac": ("loss_v", "loss_q", "loss_pi", "entropy", "q", "v", "alpha"),
@@ -35,11 +39,16 @@ class TrainState:
     hist_valid: jax.Array  # (N, T) bool, False before the first observation ever
     replay: rb_mod.Replay
     cur: cur_mod.Curriculum
-    ep_stage: jax.Array  # (N,) stage whose level distribution drew the running episode
+    reward_w: dict  # the reward weights (envs.reward.weights), data so that sweeps batch them
     key: jax.Array
     iteration: jax.Array
     env_steps: jax.Array
     updates: jax.Array
+
+
+def hyper(cfg: Config) -> dict:
+    """The settings a sweep may vary without recompiling: {"agent": {...}, "env": {...}}."""
+    return {"agent": agent_hyper(cfg.agent), "env": reward_weights(cfg.env)}
 
 
 def make_agent(cfg: Config, obs_dim: int):
@@ -65,21 +74,22 @@ class Trainer:
         self._reset = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))
 
     # ---- state ----------------------------------------------------------------------------
-    def init(self, key, bank: WorldBank | None = None) -> TrainState:
+    def init(self, key, bank: WorldBank | None = None, hp: dict | None = None) -> TrainState:
         bank = self.bank if bank is None else bank
+        hp = hyper(self.cfg) if hp is None else hp
         c, N, T, D = self.cfg, self.N, self.T, self.cfg.env.obs_size
         k_agent, k_env, key = jax.random.split(key, 3)
-        cur = cur_mod.init(c.curriculum, self.L)
+        cur = cur_mod.init(c.curriculum, self.L, N)
         probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
         env = self._reset(bank, jax.random.split(k_env, N), probs)
         last = jnp.arange(T) == T - 1
         z = jnp.zeros((), jnp.int32)
         ts = TrainState(
-            agent=self.agent.init(k_agent), env=env,
+            agent=self.agent.init(k_agent, hp["agent"]), env=env,
             hist_obs=jnp.zeros((N, T, D)).at[:, -1].set(env.obs),
             hist_first=jnp.broadcast_to(last, (N, T)), hist_valid=jnp.broadcast_to(last, (N, T)),
             replay=rb_mod.init(self.rows, N, D, 2), cur=cur,
-            ep_stage=jnp.full((N,), cur.stage, jnp.int32), key=key, iteration=z, env_steps=z,
+            reward_w=dict(hp["env"]), key=key, iteration=z, env_steps=z,
             updates=z)
         # Distinct buffers for every leaf (targets start as copies): the chunk donates them all.
         return jax.tree.map(jnp.copy, ts)
@@ -99,11 +109,13 @@ class Trainer:
         c, N = self.cfg, self.N
         k_act, k_rand = jax.random.split(key)
         warm = ts.replay.size * N < c.train.learning_starts
+        # ts.iteration = steps of each robot (TD3's exploration noise decays over those)
         act = self.agent.act(self.agent.policy_params(ts.agent), ts.hist_obs, ts.hist_first,
-                             ts.hist_valid, k_act, ts.env_steps)
+                             ts.hist_valid, k_act, ts.iteration)
         act = jnp.where(warm, jax.random.uniform(k_rand, act.shape, minval=-1, maxval=1), act)
         prev = ts.env
-        nxt = jax.vmap(self.env.step_with, in_axes=(None, 0, 0))(bank, prev, act)
+        nxt = jax.vmap(self.env.step_with, in_axes=(None, 0, 0, None, None))(
+            bank, prev, act, True, ts.reward_w)
         done = nxt.done > 0
         trunc = nxt.info["truncation"] > 0
         replay = rb_mod.add(ts.replay, prev.obs, act, nxt.reward, done & ~trunc, trunc,
@@ -112,8 +124,7 @@ class Trainer:
         roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
         m = nxt.metrics
         success = m["success"] > 0
-        cur, switched = cur_mod.update(ts.cur, done, success, ts.ep_stage == ts.cur.stage,
-                                       c.curriculum, self.L)
+        cur, switched = cur_mod.update(ts.cur, done, success, c.curriculum, self.L)
         probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
         nxt = nxt.replace(info=dict(nxt.info, level_probs=jnp.broadcast_to(probs, (N, self.L))))
         if c.curriculum.clear_replay_on_switch:
@@ -135,7 +146,6 @@ class Trainer:
         ts = ts.replace(env=nxt, replay=replay, cur=cur,
                         hist_obs=roll(ts.hist_obs, nxt.obs), hist_first=roll(ts.hist_first, first),
                         hist_valid=roll(ts.hist_valid, jnp.ones((N,), bool)),
-                        ep_stage=jnp.where(done, ts.cur.stage, ts.ep_stage),
                         iteration=ts.iteration + 1, env_steps=ts.env_steps + N)
         return (ts, st), None
 
@@ -150,7 +160,7 @@ class Trainer:
             return (ts, st), None
         ready = (ts.replay.size * self.N >= c.train.learning_starts) & rb_mod.can_sample(
             ts.replay, self.T)
-        alpha = cur_mod.temperature(ts.cur, c.agent.alpha0, c.agent.alpha_decay)
+        alpha = cur_mod.temperature(ts.cur, ts.agent.hp["alpha0"], c.agent.alpha_decay)
 
         def learn(agent_state):
             def one(a_state, k):
@@ -186,7 +196,7 @@ class Trainer:
                   success_rate=cur_mod.success_rate(ts.cur), window=ts.cur.count.astype(
                       jnp.float32), finished=ts.cur.finished.astype(jnp.float32),
                   n_e=ts.cur.n_e.astype(jnp.float32),
-                  alpha_eq8=cur_mod.temperature(ts.cur, self.cfg.agent.alpha0,
+                  alpha_eq8=cur_mod.temperature(ts.cur, ts.agent.hp["alpha0"],
                                                 self.cfg.agent.alpha_decay),
                   replay_rows=ts.replay.size.astype(jnp.float32))
         return ts, st
@@ -200,13 +210,14 @@ class Trainer:
 
 
 def make_train(cfg: Config, bank: WorldBank | None = None):
-    """A pure train(key) -> (final TrainState, per-chunk statistics) that can be jitted and
-    vmapped over seeds. It runs total_env_steps (rounded to whole chunks), without the host."""
+    """A pure train(key, hp=None) -> (final TrainState, per-chunk statistics) that can be jitted
+    and vmapped over seeds and over `hyper(cfg)` settings. It runs total_env_steps (rounded to
+    whole chunks), without the host."""
     trainer = Trainer(cfg, bank)
     n_chunks = max(1, cfg.train.total_env_steps // trainer.steps_per_chunk())
 
-    def train(key):
-        ts = trainer.init(key)
+    def train(key, hp=None):
+        ts = trainer.init(key, hp=hp)
         return jax.lax.scan(lambda s, _: trainer.chunk(s, trainer.bank), ts, None,
                             length=n_chunks)
 

@@ -56,8 +56,15 @@ class EnvConfig:
     lambda7: float = 0.2  # step
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
-    wander_stride: int = 5  # (ours) store every k-th position; 0.1 m apart at full speed otherwise
-    wander_window: int = 64  # (ours) number of stored positions
+    # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,
+    # so r_p would mostly count the positions just left behind and act as a speed-dependent step
+    # penalty. We store every 5th position, keep the last 200 (1000 steps: any episode), and do
+    # not count those stored less than 20 steps (2 s) ago: a robot that is still within 0.4 m
+    # (Manhattan) of where it was 2 s or more before has stalled (< 0.2 m/s) or come back, which
+    # is what the term is meant to punish; driving on at any usable speed counts nothing.
+    wander_stride: int = 5
+    wander_window: int = 200
+    wander_min_age: int = 20
 
     # Dynamic obstacles: moving discs that appear after a random delay.
     n_dynamic: int = 4  # static maximum; the level decides how many are active
@@ -151,6 +158,7 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.wander_delta >= 0, "wander_delta", "must be >= 0")
     need(cfg.wander_stride >= 1, "wander_stride", "must be >= 1")
     need(cfg.wander_window >= 1, "wander_window", "must be >= 1")
+    need(cfg.wander_min_age >= 0, "wander_min_age", "must be >= 0")
     need(0 <= cfg.n_dynamic <= cfg.pairs_per_world, "n_dynamic",
          "must lie in [0, pairs_per_world] (discs start at distinct spawn points)")
     need(cfg.dynamic_appear_steps >= 1, "dynamic_appear_steps", "must be >= 1")

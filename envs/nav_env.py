@@ -68,8 +68,9 @@ class NavState:
     dyn_rad: jax.Array  # (K,)
     dyn_appear: jax.Array  # (K,) int32 step at which the disc appears
     dyn_on: jax.Array  # (K,) bool, the disc exists in this episode
-    hist: jax.Array  # (H, 2) stored positions for the wandering penalty
-    hist_n: jax.Array  # int32 positions stored so far (capped at H)
+    hist: jax.Array  # (H, 2) ring of stored positions for the wandering penalty
+    hist_t: jax.Array  # (H,) int32 step at which each was stored
+    hist_n: jax.Array  # int32 positions stored in this episode (slot hist_n % H is next)
     obs_buf: jax.Array  # (max_obs_delay + 1, obs) newest first
     obs_delay: jax.Array  # int32
     act_buf: jax.Array  # (max_action_delay + 1, 2) newest first
@@ -165,7 +166,9 @@ class NavEnv(_BraxEnv):
                                        maxval=cfg.dynamic_radius[1]),
             dyn_appear=jax.random.randint(ks[9], (K,), 0, cfg.dynamic_appear_steps),
             dyn_on=(jnp.arange(K) < bank.n_dynamic[world]) & far,
-            hist=jnp.zeros((cfg.wander_window, 2)), hist_n=jnp.zeros((), jnp.int32),
+            hist=jnp.zeros((cfg.wander_window, 2)), hist_t=jnp.zeros((cfg.wander_window,),
+                                                                     jnp.int32),
+            hist_n=jnp.zeros((), jnp.int32),
             obs_buf=jnp.zeros((cfg.max_obs_delay + 1, cfg.obs_size)),
             obs_delay=ri(ks[10], cfg.obs_delay),
             act_buf=jnp.zeros((cfg.max_action_delay + 1, 2)).at[:, 0].set(-1.0),
@@ -222,7 +225,9 @@ class NavEnv(_BraxEnv):
         return State(pipeline_state=s, obs=obs, reward=zero, done=zero, metrics=metrics,
                      info=info)
 
-    def step_with(self, bank: WorldBank, state: State, action, auto_reset: bool = True) -> State:
+    def step_with(self, bank: WorldBank, state: State, action, auto_reset: bool = True,
+                  lam: dict | None = None) -> State:
+        """One step; `lam` overrides the reward weights (envs.reward.weights, may be traced)."""
         cfg = self.cfg
         s: NavState = state.pipeline_state
         key, k_noise, k_reset = jax.random.split(s.key, 3)
@@ -252,14 +257,13 @@ class NavEnv(_BraxEnv):
         timeout = (t >= limit) & ~collided & ~reached
         done = collided | reached | timeout
 
-        r_p = reward_mod.wander_count(rb.pos, s.hist, s.hist_n, cfg.wander_delta)
-        store = (t % cfg.wander_stride) == 0
-        slot = s.hist_n % cfg.wander_window
-        hist = jnp.where(store, s.hist.at[slot].set(rb.pos), s.hist)
-        hist_n = jnp.where(store, s.hist_n + 1, s.hist_n)
+        r_p = reward_mod.wander_count(rb.pos, s.hist, s.hist_t, s.hist_n, t, cfg.wander_delta,
+                                      cfg.wander_min_age)
+        hist, hist_t, hist_n = reward_mod.wander_store(s.hist, s.hist_t, s.hist_n, rb.pos, t,
+                                                       cfg.wander_stride)
 
         moved = s.replace(robot=rb, t=t, dyn_pos=dyn_pos, dyn_vel=dyn_vel, hist=hist,
-                          hist_n=jnp.minimum(hist_n, cfg.wander_window * 2), act_buf=act_buf,
+                          hist_t=hist_t, hist_n=hist_n, act_buf=act_buf,
                           key=key, path_len=s.path_len + jnp.linalg.norm(rb.pos - s.robot.pos))
         if auto_reset:
             fresh = self._draw_episode(bank, k_reset, state.info["level_probs"])
@@ -269,7 +273,7 @@ class NavEnv(_BraxEnv):
         clean, noisy = self._scan(bank, nxt_s, k_noise)
         # On a time-out the new pose is not scanned: r3 uses the last scan of the episode.
         min_l = jnp.where(done, s.min_range, clean.min())
-        rew, terms = reward_mod.reward(cfg, reached, collided, rb.w, d_goal, min_l, r_p)
+        rew, terms = reward_mod.reward(cfg, reached, collided, rb.w, d_goal, min_l, r_p, lam)
         obs_now = self._features(nxt_s, noisy)
         pushed = jnp.concatenate([obs_now[None], nxt_s.obs_buf[:-1]])
         started = done if auto_reset else jnp.zeros((), bool)

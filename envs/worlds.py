@@ -119,6 +119,8 @@ def _layout(key, spec: LevelSpec, cfg: EnvConfig):
     blockers = jnp.concatenate([bc, gw[jnp.arange(nw), bsel][:, None] + 0.15,
                                 jnp.full((nw, 1), 0.3), jnp.full((nw, 1), ang),
                                 (block & (gap_open[jnp.arange(nw), bsel] > 0))[:, None]], -1)
+    if spec.blocker == 0.0:  # statically none: XLA would fold their all-false masks for seconds
+        blockers = blockers[:0]
     # U-traps: opening towards +u, start in front of it, goal behind its base.
     nt = spec.traps
     tc = jnp.stack([_u(next(ks), (nt,), 4.0, S - 4.0), _u(next(ks), (nt,), 4.0, S - 4.0)], -1)
@@ -195,9 +197,26 @@ def _level_fn(level: int, cfg: EnvConfig):
     return jax.jit(jax.vmap(one))
 
 
+@functools.lru_cache(maxsize=64)
+def _level_exe(level: int, cfg: EnvConfig, n: int):
+    """The generator of n worlds of one level, compiled ahead of time (see compile_levels)."""
+    keys = jax.eval_shape(lambda k: jax.random.split(k, n), jax.random.PRNGKey(0))
+    return _level_fn(level, cfg).lower(keys).compile()
+
+
+def compile_levels(levels, cfg: EnvConfig, n: int):
+    """Compiles the generators of several levels at once, on threads: XLA compiles without the
+    GIL, and the six generators are separate programs (on the H100 their compiles dominated
+    the bank's build time)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=max(1, len(levels))) as pool:
+        list(pool.map(lambda lv: _level_exe(lv, cfg, n), levels))
+
+
 def generate_level(key, level: int, cfg: EnvConfig, n: int):
     """n worlds of training level `level` (0-based), as a dict of stacked arrays."""
-    return _level_fn(level, cfg)(jax.random.split(key, n))
+    return _level_exe(level, cfg, n)(jax.random.split(key, n))
 
 
 def stack_bank(parts, headings=None) -> WorldBank:
@@ -217,6 +236,7 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
                levels=range(len(LEVELS)), max_tries: int = 5) -> WorldBank:
     """The training bank: worlds_per_level worlds for each level, each with >= 1 valid pair."""
     K = worlds_per_level or cfg.worlds_per_level
+    compile_levels(tuple(levels), cfg, K)
     parts = []
     for lv in levels:
         key, sub = jax.random.split(key)

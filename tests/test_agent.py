@@ -84,3 +84,24 @@ def test_td3_update_and_exploration_noise():
     assert det.shape == (4, 2) and bool(jnp.all(jnp.abs(det) <= 1))
     assert abs(float(td3.noise_std(0)) - 1.0) < 1e-6
     assert abs(float(td3.noise_std(10**7)) - 0.1) < 1e-6
+
+
+def test_td3_exploration_noise_decays_per_robot_not_over_all_robots():
+    """Defect fixed: with 16 robots the noise must still be on after 5 iterations of a
+    10-step decay (the old code counted 16 robot-steps per iteration and was at 0 after 1)."""
+    from ctsac_jax import config as C
+    from ctsac_jax.trainer import Trainer
+
+    cfg = C.validate(C.apply_overrides(C.load("smoke"), [
+        "agent.algo=td3", "agent.network=mlp", "agent.history=1", "agent.td3_hidden=(16,16)",
+        "agent.td3_expl_noise=(1.0,0.0)", "agent.td3_expl_decay_steps=10",
+        "train.learning_starts=0", "train.grad_steps=0", "train.chunk_rounds=6",
+        "train.update_every=2"]))
+    tr = Trainer(cfg)
+    ts, _ = tr.jit_chunk()(tr.init(jax.random.PRNGKey(0)), tr.bank)  # 12 iterations
+    rb, agent = ts.replay, tr.agent
+    greedy = lambda row: np.asarray(agent.act(ts.agent.actor, rb.obs[row][:, None], None,  # noqa
+                                              None, None, deterministic=True))
+    gap = lambda row: np.abs(np.asarray(rb.action[row]) - greedy(row)).mean()  # noqa: E731
+    assert gap(4) > 0.2, "iteration 5 of 10: the noise (std 0.5) is still on"
+    assert gap(11) < 1e-6, "after 10 iterations the noise has decayed to 0"

@@ -182,3 +182,46 @@ def test_bad_config_names_the_field(cfg):
         cfg.replace(n_beams=16)
     with pytest.raises(ConfigError, match="obs_delay"):
         cfg.replace(obs_delay=(3, 1))
+
+
+def _wander_reference(positions, cfg):
+    """r_p at every step of one episode, from the positions after each step (t = 1, 2, ...):
+    stored every wander_stride steps, the last wander_window kept, those stored fewer than
+    wander_min_age steps before not counted (eq. 6-7 with the config's memory)."""
+    stored, out = [], []
+    for t, p in enumerate(positions, start=1):
+        kept = stored[-cfg.wander_window:]
+        out.append(sum(1 for ts, q in kept if t - ts >= cfg.wander_min_age
+                       and abs(p[0] - q[0]) + abs(p[1] - q[1]) < cfg.wander_delta))
+        if t % cfg.wander_stride == 0:
+            stored.append((t, p))
+    return np.array(out, np.float32)
+
+
+@pytest.mark.parametrize("window", [64, 200])
+def test_wandering_penalty_matches_numpy_over_a_900_step_episode(cfg, bank, window):
+    """Circles, a stall and straight runs in an empty arena for 900 steps: the environment's
+    r_p equals the reference at every step (with 64 slots the ring wraps at step 320)."""
+    c = cfg.replace(wander_window=window)
+    empty = bank.replace(occ=jnp.zeros_like(bank.occ))  # nothing to collide with
+    env = NavEnv(c, empty, episode_steps=2000)
+    st = env.reset(jax.random.PRNGKey(13))
+    ps = st.pipeline_state
+    st = st.replace(pipeline_state=ps.replace(
+        robot=ps.robot.replace(x=jnp.float32(10.0), y=jnp.float32(10.0)),
+        goal=jnp.array([100.0, 100.0]), dyn_on=jnp.zeros_like(ps.dyn_on)))
+    plan = ([[-0.4, 0.5]] * 300 + [[-1.0, 0.0]] * 60 + [[0.0, 0.0]] * 60 + [[-0.4, -0.6]] * 300
+            + [[-0.2, 0.0]] * 180)
+    step = jax.jit(lambda s, a: env.step_with(empty, s, a, auto_reset=False))
+
+    def body(s, a):
+        s = step(s, a)
+        return s, (s.pipeline_state.robot.pos, s.metrics["wander"], s.done)
+
+    _, (pos, wander, done) = jax.lax.scan(body, st, jnp.asarray(plan, jnp.float32))
+    assert not np.any(np.asarray(done))
+    got = -np.asarray(wander) / c.lambda6
+    ref = _wander_reference([tuple(p) for p in np.asarray(pos, np.float64)], c)
+    np.testing.assert_allclose(got, ref, atol=1e-4)
+    assert ref[330:360].max() > 0, "the stall is counted"
+    assert ref[:20].max() == 0 and ref.max() >= 5, "loops revisit, the first steps do not"

@@ -61,25 +61,21 @@ def test_steps_before_episode_start_are_invisible(tnet):
     np.testing.assert_allclose(y3[:, 2:], y4[:, 2:], atol=1e-5)
 
 
-def test_select_on_history_equals_improve_at_that_step(tnet):
-    """Acting on the history that ends at t gives the learner's output at step t."""
+def test_padding_acts_like_an_earlier_episode(tnet):
+    """A history shorter than T (left-padded, invalid) gives the output that a window whose
+    first steps belong to an earlier episode gives: what a replayed window looks like."""
     net, params, x = tnet
-    seg = jnp.zeros((B, T), jnp.int32)
-    improve = net.apply(params, x, seg)
     for t in range(1, T + 1):
-        pad = T - t  # the acting window is left-padded with invalid steps
-        xs = jnp.concatenate([jnp.zeros((B, pad, D)), x[:, :t]], 1)
-        valid = jnp.arange(T) >= pad
-        first = jnp.arange(T) == pad
-        s = segment_ids(jnp.broadcast_to(first, (B, T)), jnp.broadcast_to(valid, (B, T)))
-        select = net.apply(params, xs, s)[:, -1]
-        # positions shift by the padding; the sinusoidal code differs, so compare unshifted:
-        xs2 = jnp.concatenate([x[:, :t], jnp.zeros((B, pad, D))], 1)
-        s2 = segment_ids(jnp.broadcast_to(jnp.arange(T) == 0, (B, T)),
-                         jnp.broadcast_to(jnp.arange(T) < t, (B, T)))
-        np.testing.assert_allclose(net.apply(params, xs2, s2)[:, t - 1], improve[:, t - 1],
-                                   atol=1e-5)
-        assert select.shape == (B, 4)
+        pad = T - t
+        valid = jnp.broadcast_to(jnp.arange(T) >= pad, (B, T))
+        first = jnp.broadcast_to(jnp.arange(T) == pad, (B, T))
+        padded = jnp.where(valid[..., None], x, 0.0)
+        select = net.apply(params, padded, segment_ids(first, valid))[:, -1]
+        other = jax.random.normal(jax.random.PRNGKey(t), (B, T, D))
+        replayed = jnp.where(valid[..., None], x, other)
+        first_r = first | (jnp.arange(T) == 0)  # the earlier episode starts at step 0
+        improve = net.apply(params, replayed, segment_ids(first_r))[:, -1]
+        np.testing.assert_allclose(select, improve, atol=1e-5)
 
 
 def test_dropout_only_in_training(tnet):
@@ -115,3 +111,44 @@ def test_squashed_gaussian_logp_matches_change_of_variables():
                   - jnp.log(1 - a ** 2), -1)
     np.testing.assert_allclose(logp, ref, rtol=1e-4)
     assert bool(jnp.all(jnp.abs(a) < 1))
+
+
+def test_acting_equals_learning_on_a_robots_real_history():
+    """Defect fixed: the policy that acts is the policy being improved. Robots of the trainer
+    act for 40 iterations; for every robot and step whose replay window exists, Actor Select
+    on the history the robot acted on equals Actor Improve on the replayed window of that
+    step, also where a new episode starts inside the window."""
+    from ctsac_jax import config as C
+    from ctsac_jax import replay as R
+    from ctsac_jax.trainer import Trainer
+
+    cfg = C.validate(C.apply_overrides(C.load("smoke"), [
+        "agent.history=4", "train.num_envs=4", "train.learning_starts=0",
+        "train.replay_capacity=400"]))
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(3))
+    ts = ts.replace(agent=ts.agent.replace(actor=jax.tree.map(  # a policy far from uniform
+        lambda p: p * 3.0, ts.agent.actor)))
+    stats = tr.zero_stats()
+
+    def body(carry, k):
+        ts_, _ = carry
+        seen = (ts_.hist_obs, ts_.hist_first, ts_.hist_valid)
+        return tr._env_iter(tr.bank, carry, k), seen
+
+    (ts, _), (h_obs, h_first, h_valid) = jax.jit(lambda c, ks: jax.lax.scan(
+        lambda cr, k: (lambda out: (out[0][0], out[1]))(body(cr, k)), c, ks))(
+        (ts, stats), jax.random.split(jax.random.PRNGKey(4), 40))
+    T, N = cfg.agent.history, cfg.train.num_envs
+    steps = np.arange(T - 1, 39)  # rows whose window (T + 1 rows) has been written
+    robot = np.repeat(np.arange(N), len(steps))
+    row = np.tile(steps, N)
+    batch = R.window(ts.replay, jnp.asarray(row - (T - 1)), jnp.asarray(robot), T)
+    agent, params = tr.agent, ts.agent.actor
+    mu_i, ls_i = agent.improve(params, batch)
+    mu_s, ls_s = agent.select(params, h_obs[row, robot], h_first[row, robot],
+                              h_valid[row, robot])
+    np.testing.assert_allclose(mu_i, mu_s, atol=2e-5)
+    np.testing.assert_allclose(ls_i, ls_s, atol=2e-5)
+    starts = np.asarray(batch["first"][:, 1:T]).any(1)
+    assert starts.sum() >= 3, "some windows must hold an episode start after their first step"

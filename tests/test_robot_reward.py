@@ -68,8 +68,12 @@ def test_reward_pulls_towards_goal():
     assert near > far
 
 
-def test_wander_count_uses_manhattan_and_valid_entries():
+def test_wander_count_uses_manhattan_valid_and_old_enough_entries():
     hist = jnp.array([[0.0, 0.0], [0.2, 0.1], [0.3, 0.3], [5.0, 5.0]])
+    stored_at = jnp.array([5, 10, 15, 20])
     pos = jnp.array([0.0, 0.0])
-    assert float(reward.wander_count(pos, hist, 4, 0.4)) == 2.0  # 0 and 0.3; 0.6 is not < 0.4
-    assert float(reward.wander_count(pos, hist, 1, 0.4)) == 1.0
+    count = lambda n, t, age: float(reward.wander_count(pos, hist, stored_at, n, t, 0.4, age))  # noqa
+    assert count(4, 100, 20) == 2.0  # 0 and 0.3; 0.6 is not < 0.4
+    assert count(1, 100, 20) == 1.0
+    assert count(4, 30, 20) == 2.0 and count(4, 29, 20) == 1.0  # stored at 10: 20 steps ago
+    assert count(9, 100, 0) == 2.0  # a full ring: every slot is valid
