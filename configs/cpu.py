@@ -15,7 +15,7 @@ def get_config() -> Config:
         agent=AgentConfig(network="transformer", history=3, embed=16, heads=2, enc_layers=1,
                           dec_layers=1, dropout=0.0, critic_network="history_mlp",
                           critic_hidden=(256, 256), batch_size=128, lr=1e-3,
-                          temperature="learned", alpha0=0.05, tau=0.05, target_every=1,
+                          temperature="learned", alpha0=0.1, tau=0.05, target_every=1,
                           policy_every=1),
         curriculum=CurriculumConfig(mode="review"),
         train=TrainConfig(num_envs=16, replay_capacity=64_000, update_every=1, grad_steps=1,

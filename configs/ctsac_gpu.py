@@ -7,9 +7,9 @@ massively parallel off-policy learners share and that measured best here (docs/B
   Transformers (an actor update costs one Transformer pass; the critics' six passes are cheap);
 - many robots, large batches, several updates per iteration (ours): 1,024 robots, 4,096
   windows a batch, 4 updates per iteration (replay ratio 16, paper: 256 x 1 per 2 iterations);
-- temperature (ours): learned, from 0.05 (eq. 8's alpha0 = 1 keeps the policy near uniform);
+- temperature (ours): learned, from 0.1 (eq. 8's alpha0 = 1 keeps the policy near uniform);
 - reward (ours): lambda4 = 2 (the paper's 0.2 leaves the goal pull too weak to learn quickly);
-- no dropout (ours), V target every update with tau 0.05 (ours), lr 3e-4 (ours).
+- no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B.
 """
 
 import dataclasses
@@ -24,8 +24,8 @@ def get_config():
         env=dataclasses.replace(c.env, lambda4=2.0, worlds_per_level=32),
         agent=dataclasses.replace(
             c.agent, embed=128, heads=8, enc_layers=2, dec_layers=2, history=10, dropout=0.0,
-            critic_network="history_mlp", critic_hidden=(512, 512), batch_size=4096, lr=3e-4,
-            temperature="learned", alpha0=0.05, tau=0.05, target_every=1, policy_every=1,
+            critic_network="history_mlp", critic_hidden=(512, 512), batch_size=4096, lr=5e-4,
+            temperature="learned", alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
             compute_dtype="float32"),
         train=dataclasses.replace(
             c.train, num_envs=1024, replay_capacity=1024 * 1000, update_every=1, grad_steps=4,

@@ -105,3 +105,30 @@ def test_td3_exploration_noise_decays_per_robot_not_over_all_robots():
     gap = lambda row: np.abs(np.asarray(rb.action[row]) - greedy(row)).mean()  # noqa: E731
     assert gap(4) > 0.2, "iteration 5 of 10: the noise (std 0.5) is still on"
     assert gap(11) < 1e-6, "after 10 iterations the noise has decayed to 0"
+
+
+def test_sac_critic_target_built_by_hand():
+    """loss_q against NumPy: y = r + gamma (1 - term) V_target(h'), time-outs masked out,
+    on the last transition of each window (a dropped (1 - term), a bootstrap through a
+    terminal or an unmasked time-out changes the number)."""
+    cfg = AgentConfig(network="mlp", history=1, mlp_hidden=(16,), dropout=0.0, gamma=0.9,
+                      reward_scale=2.0, temperature="learned", alpha0=0.1)
+    sac = SAC(cfg, D)
+    st = sac.init(jax.random.PRNGKey(0))
+    st = st.replace(v_target=jax.tree.map(lambda p: p + 0.3, st.v_target))  # V target != V
+    b = _batch(64, 1, seed=3)
+    term = np.zeros((64, 1), bool)
+    term[::3] = True
+    trunc = np.zeros((64, 1), bool)
+    trunc[1::5] = True
+    b = dict(b, term=jnp.asarray(term), trunc=jnp.asarray(trunc))
+    _, aux = sac._losses(st.actor, st.critic, st, b, jax.random.PRNGKey(1), 0.1)
+    net = lambda p, s, a: np.asarray(sac.critic_net.apply(  # noqa: E731
+        {"params": p}, jnp.concatenate([s, a], -1)))[:, -1, 0]
+    S, S2, A = b["obs"][:, :1], b["obs"][:, 1:], b["action"]
+    q = [net(jax.tree.map(lambda p: p[i], st.critic), S, A) for i in (1, 2)]
+    v_next = net(st.v_target, S2, jnp.zeros_like(A))
+    y = 2.0 * np.asarray(b["reward"][:, 0]) + 0.9 * (1.0 - term[:, 0]) * v_next
+    m = ~trunc[:, 0]
+    ref = 0.5 * np.sum(m * ((q[0] - y) ** 2 + (q[1] - y) ** 2)) / m.sum()
+    np.testing.assert_allclose(float(aux["loss_q"]), ref, rtol=1e-5)

@@ -124,14 +124,13 @@ def _level1_success(trainer, agent_state, runs=48, steps=300):
 
 def test_learning_raises_success_on_an_easy_level(tmp_path):
     """The trainer learns: success on the smoke config's easy level 1 (goals 1-2.5 m) goes from
-    the untrained policy's to at least 0.5. The MLP networks and four updates a round keep this
-    within CI's budget (the CPU Transformer needs about 6 minutes to pass level 1, see
-    configs/cpu.py). The deterministic policy still swings between evaluations this early, so
-    the test takes the mean of two, 32k env steps apart."""
+    the untrained policy's to at least 0.5, with CTSAC's own networks (the Transformer actor,
+    T = 2, and the LayerNorm history-MLP critics of the CPU default). The deterministic policy
+    still swings between evaluations this early, so the test takes the mean of two."""
     from ctsac_jax.trainer import Trainer
 
-    cfg = smoke(tmp_path, "agent.network=mlp", "agent.history=1", "train.chunk_rounds=100",
-                "train.grad_steps=4", "train.learning_starts=512")
+    cfg = smoke(tmp_path, "train.chunk_rounds=400", "train.learning_starts=512")
+    assert cfg.agent.network == "transformer"
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
     before = _level1_success(tr, ts.agent)
