@@ -29,8 +29,71 @@ def locate(path: str):
     return p, step
 
 
+def _net_size(agent_cfg) -> str:
+    """The size fields of the actor a config describes, for messages."""
+    a = agent_cfg
+    if a.algo == "td3":
+        return f"agent.algo=td3, agent.td3_hidden={tuple(a.td3_hidden)}"
+    if a.network == "mlp":
+        return f"agent.network=mlp, agent.mlp_hidden={tuple(a.mlp_hidden)}"
+    return (f"agent.embed={a.embed}, heads={a.heads}, enc_layers={a.enc_layers}, "
+            f"dec_layers={a.dec_layers}, ff_mult={a.ff_mult}")
+
+
+def size_mismatch(want: dict, got: dict, agent_cfg) -> str | None:
+    """None when the actor parameter shapes `got` (flat path -> shape) are those the config
+    needs (`want`); else one line naming the first parameter that differs."""
+    for k in sorted(set(want) | set(got)):
+        w, g = want.get(k), got.get(k)
+        if w == g:
+            continue
+        name = "/".join(k)
+        if g is None:
+            what = f"actor parameter {name} is missing from the checkpoint"
+        elif w is None:
+            what = f"the checkpoint holds actor parameter {name}, which the run's config lacks"
+        else:
+            what = f"actor parameter {name} has shape {g}; the run's config needs {w}"
+        return (f"{what}: the checkpoint holds a network of another size than config.json "
+                f"describes ({_net_size(agent_cfg)})")
+    return None
+
+
+def _shapes(tree) -> dict:
+    import numpy as np
+    from flax.traverse_util import flatten_dict
+
+    return {k: tuple(np.shape(v) if not hasattr(v, "shape") else v.shape)
+            for k, v in flatten_dict(dict(tree)).items()}
+
+
+def _stored_shapes(ck, step):
+    """Flat shapes of the actor stored at `step` (latest if None), from orbax's metadata
+    without reading the arrays; None where the metadata cannot be read (the restore then
+    reports the damage)."""
+    import orbax.checkpoint as ocp
+    from etils import epath
+
+    try:
+        step = ck.latest() if step is None else step
+        if step is None:
+            return None
+        # The item's handler reads its metadata without the warnings a second manager or a
+        # StandardCheckpointer prints about step metadata.
+        handler = ocp.StandardCheckpointHandler()
+        try:
+            tree = handler.metadata(epath.Path(ck.dir) / str(step) / "policy")
+        finally:
+            handler.close()
+        tree = getattr(tree, "tree", tree)
+        return _shapes(dict(tree)["actor"])
+    except Exception:  # noqa: BLE001 - a damaged or foreign checkpoint: restore() says why
+        return None
+
+
 def load(path: str):
-    """(config, agent, actor params, step) of a trained run."""
+    """(config, agent, actor params, step) of a trained run. The checkpoint's actor must have
+    the shapes the run's config.json implies (orbax would restore other shapes as stored)."""
     from ctsac_jax import config as config_mod
     from ctsac_jax.checkpoint import Checkpointer
     from ctsac_jax.trainer import make_agent
@@ -42,9 +105,16 @@ def load(path: str):
         raise PolicyLoadError(f"{path}: config.json is not a ctsac-jax config ({e})") from None
     agent = make_agent(cfg, cfg.env.obs_size)
     like = dict(actor=agent.policy_params(jax.eval_shape(agent.init, jax.random.PRNGKey(0))))
+    want = _shapes(like["actor"])
     ck = Checkpointer(run_dir)
     try:
+        stored = _stored_shapes(ck, step)
+        msg = stored is not None and size_mismatch(want, stored, cfg.agent)
+        if msg:
+            raise PolicyLoadError(f"{path}: {msg}")
         pol, step = ck.restore_policy(like, step)
+    except PolicyLoadError:
+        raise
     except FileNotFoundError as e:
         raise PolicyLoadError(f"{path}: {e}") from None
     except Exception as e:  # orbax raises various errors for a foreign or damaged checkpoint
@@ -53,6 +123,9 @@ def load(path: str):
                               ) from None
     finally:
         ck.close()
+    msg = size_mismatch(want, _shapes(pol["actor"]), cfg.agent)
+    if msg:
+        raise PolicyLoadError(f"{path}: {msg}")
     return cfg, agent, pol["actor"], step
 
 

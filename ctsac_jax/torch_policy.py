@@ -29,9 +29,14 @@ Module layout (mirrors ctsac_jax/networks.py; eval mode, so no dropout anywhere)
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
+import pickle
+import re
 import time
+import zipfile
 from typing import List, Tuple
 
 import numpy as np
@@ -39,7 +44,7 @@ import torch
 from torch import Tensor, nn
 
 FORMAT = "ctsac-jax-torch-policy"
-VERSION = 1
+VERSION = 2  # 2: the file carries a SHA-256 of its config and weights
 ARCHITECTURES = ("transformer", "mlp", "td3")
 LN_EPS = 1e-6  # flax.linen.LayerNorm's default (torch's is 1e-5)
 
@@ -366,14 +371,22 @@ class ScanPolicy(nn.Module):
 
 # ---- the Python front end -------------------------------------------------------------------
 def first_line(e: Exception) -> str:
-    """The first non-blank line of an exception's text (at most 200 characters), for one-line
-    errors; the exception's type name when it has no text."""
-    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    """The first non-blank line of an exception's text (at most 200 characters, terminal
+    escapes removed), for one-line errors; the exception's type name when it has no text."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(e))
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
     return (lines[0] if lines else type(e).__name__)[:200]
 
 
+def _array(x, dtype=None) -> np.ndarray:
+    """x as a numpy array torch can share. A read-only one (np.asarray of a JAX array, a
+    buffer-backed ROS message) is copied: torch.as_tensor warns on non-writable memory."""
+    a = np.asarray(x, dtype)
+    return a if a.flags.writeable else a.copy()
+
+
 def _vector(x, name: str) -> Tensor:
-    t = torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x)
+    t = x if isinstance(x, Tensor) else torch.as_tensor(_array(x))
     if t.ndim != 1:
         raise ValueError(f"scan {name} must be 1-D, got shape {tuple(t.shape)}")
     return t
@@ -476,17 +489,19 @@ class NavPolicy:
 
     def actor_out(self, obs_seq, first, valid) -> Tuple[np.ndarray, np.ndarray]:
         """(mu, log_std) (B, T, A) of state sequences, with the trainer's flags (B, T)."""
-        obs = torch.as_tensor(np.asarray(obs_seq, np.float32))
-        seg = segment_ids(torch.as_tensor(np.asarray(first, bool)),
-                          torch.as_tensor(np.asarray(valid, bool)))
+        obs = torch.as_tensor(_array(obs_seq, np.float32))
+        seg = segment_ids(torch.as_tensor(_array(first, bool)),
+                          torch.as_tensor(_array(valid, bool)))
         with torch.inference_mode():
             mu, log_std = self.module(obs, seg)
         return mu.numpy(), log_std.numpy()
 
     def save(self, path: str):
-        """policy.pt: the state_dict and a config of plain values (torch.load weights_only)."""
-        torch.save(dict(format=FORMAT, version=VERSION, config=self.config,
-                        state_dict=self.module.state_dict()), path)
+        """policy.pt: the state_dict, a config of plain values (torch.load weights_only) and
+        the SHA-256 of both (content_digest), which load_policy checks."""
+        sd = self.module.state_dict()
+        torch.save(dict(format=FORMAT, version=VERSION, config=self.config, state_dict=sd,
+                        sha256=content_digest(self.config, sd)), path)
 
     def save_torchscript(self, path: str):
         """A TorchScript file of ScanPolicy for libtorch (C++/ROS): torch::jit::load(path)."""
@@ -537,24 +552,69 @@ def policy_from_state(config: dict, state_dict: dict) -> NavPolicy:
     return NavPolicy(module, config)
 
 
+def content_digest(config: dict, state_dict: dict) -> str:
+    """SHA-256 of a policy file's config (as sorted JSON) and weights (name, dtype, shape and
+    bytes of each tensor). It catches damage and edits made after export; it is no signature
+    (whoever edits a file can recompute it): torch.load(weights_only=True) is what keeps a
+    file from running code."""
+    h = hashlib.sha256(json.dumps(config, sort_keys=True).encode())
+    for k in sorted(state_dict):
+        t = state_dict[k].detach().cpu().contiguous()
+        h.update(f"\0{k}\0{t.dtype}\0{tuple(t.shape)}\0".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def _check_archive(path: str):
+    """A policy file is a zip archive (torch.save's format) whose members carry CRC-32s: a
+    truncated file has no central directory, a changed byte fails its member's CRC."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except Exception as e:  # BadZipFile, zlib.error, EOFError, OSError of a damaged file
+        raise PolicyFileError(f"{path}: not a complete policy file: truncated, damaged or not "
+                              f"a torch file ({first_line(e)})") from None
+    if bad is not None:
+        raise PolicyFileError(f"{path}: damaged: the archive member {bad} fails its CRC check "
+                              f"(the file was altered or corrupted after export)")
+
+
 def load_policy(path: str) -> NavPolicy:
     """Loads policy.pt (written by ctsac-export) with torch.load(weights_only=True): the file
     holds only tensors and plain values, and the module is rebuilt from its config.
-    Raises PolicyFileError (one line) for a missing, damaged or foreign file."""
+    Raises PolicyFileError (one line) for a missing, truncated, damaged, tampered or foreign
+    file, or one holding any other pickled object (which is refused, never run)."""
     if not os.path.isfile(path):
         raise PolicyFileError(f"{path}: no such file")
+    _check_archive(path)
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:  # weights_only met a global it does not allow
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(e))
+        what = f" ({found.group(1)})" if found else ""
+        raise PolicyFileError(f"{path}: refused: the file holds a pickled Python object{what} "
+                              f"besides tensors and plain values; a ctsac-jax policy file holds "
+                              f"none, so it was tampered with or is not one (nothing was "
+                              f"loaded)") from None
     except Exception as e:  # pickle, zip and weights-only errors of a file that is not ours
         raise PolicyFileError(f"{path}: not a readable torch file ({first_line(e)})") from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise PolicyFileError(f"{path}: not a ctsac-jax policy file (no '{FORMAT}' header)")
     if blob.get("version") != VERSION:
         raise PolicyFileError(f"{path}: policy file version {blob.get('version')!r}, this "
-                              f"reader knows {VERSION}")
+                              f"reader knows {VERSION} (export the run again with ctsac-export)")
+    if not isinstance(blob.get("sha256"), str):
+        raise PolicyFileError(f"{path}: the policy file has no SHA-256 of its contents "
+                              f"(tampered with?); export the run again")
     try:
-        return policy_from_state(blob["config"], blob["state_dict"])
+        policy = policy_from_state(blob["config"], blob["state_dict"])
+        digest = content_digest(blob["config"], blob["state_dict"])
     except KeyError as e:
         raise PolicyFileError(f"{path}: the policy config lacks {e}") from None
-    except (ValueError, RuntimeError) as e:  # unknown architecture, weights of another shape
-        raise PolicyFileError(f"{path}: {first_line(e)}") from None
+    except (ValueError, RuntimeError, TypeError, AttributeError) as e:  # unknown architecture,
+        raise PolicyFileError(f"{path}: {first_line(e)}") from None  # weights of another shape
+    if digest != blob["sha256"]:
+        raise PolicyFileError(f"{path}: tampered or damaged: its config and weights do not "
+                              f"match the SHA-256 written at export (sha256 {digest[:12]}... "
+                              f"vs {blob['sha256'][:12]}...); export the run again")
+    return policy
