@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -38,7 +39,15 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
 
 
 class RunLog:
-    def __init__(self, run_dir: str, total_steps: int, start_steps: int = 0, quiet=False):
+    """metrics.jsonl, TensorBoard and the console bar of a run. With a wall-clock budget
+    (max_minutes > 0, measured from t0, the run's start, as train.run stops on it) the bar
+    follows whichever limit ends first at the current rate: the budget's minutes or the
+    env steps (both are shown)."""
+
+    BAR = 1000  # bar units of a budget run (fraction of the binding limit, in per mille)
+
+    def __init__(self, run_dir: str, total_steps: int, start_steps: int = 0, quiet=False,
+                 max_minutes: float = 0.0, t0: float | None = None):
         self.dir = run_dir
         self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")
         try:
@@ -49,9 +58,53 @@ class RunLog:
             self.tb = None
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total_steps, initial=start_steps, unit="step", unit_scale=True,
-                        dynamic_ncols=True, file=sys.stdout, disable=quiet, smoothing=0.1,
-                        desc="env steps")
+        self.total_steps, self.max_minutes = int(total_steps), float(max_minutes)
+        self.t0 = time.time() if t0 is None else float(t0)
+        common = dict(dynamic_ncols=True, file=sys.stdout, disable=quiet, smoothing=0.1)
+        if self.max_minutes > 0:
+            st = self.standing(start_steps, 0.0)
+
+            class BudgetBar(tqdm):  # tqdm prefixes {postfix} with ", "; {status} is ours
+                status = st["text"]
+
+                @property
+                def format_dict(self):
+                    return dict(super().format_dict, status=self.status)
+
+            self.bar = BudgetBar(total=self.BAR, initial=int(round(self.BAR * st["fraction"])),
+                                 desc="time budget",
+                                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {status}",
+                                 **common)
+        else:
+            self.bar = tqdm(total=total_steps, initial=start_steps, unit="step", unit_scale=True,
+                            desc="env steps", **common)
+
+    def standing(self, env_steps: int, steps_per_s: float) -> dict:
+        """Where a budget run stands: the limit that ends first ('time' or 'steps'), the
+        fraction of it done, seconds left, and the text the bar shows."""
+        from tqdm import tqdm
+
+        elapsed = time.time() - self.t0
+        budget = 60.0 * self.max_minutes
+        left_t = max(budget - elapsed, 0.0)
+        left_s = (max(self.total_steps - env_steps, 0) / steps_per_s if steps_per_s > 0
+                  else float("inf"))
+        limit = "steps" if left_s < left_t else "time"
+        frac = (min(env_steps / max(self.total_steps, 1), 1.0) if limit == "steps"
+                else min(elapsed / budget, 1.0))
+        size = lambda n: tqdm.format_sizeof(n, divisor=1000)  # noqa: E731
+        text = (f"{elapsed / 60:.1f}/{self.max_minutes:g} min, {size(env_steps)}/"
+                f"{size(self.total_steps)} env steps, {tqdm.format_interval(min(left_t, left_s))}"
+                f" left ({'env steps' if limit == 'steps' else 'time budget'} ends first)")
+        return dict(limit=limit, fraction=frac, left_s=min(left_t, left_s), text=text)
+
+    def progress(self, env_steps: int, steps_per_s: float) -> dict:
+        """standing(...), shown on the bar."""
+        st = self.standing(env_steps, steps_per_s)
+        self.bar.n = int(round(self.BAR * st["fraction"]))
+        self.bar.set_description_str("env steps" if st["limit"] == "steps" else "time budget",
+                                     refresh=False)
+        return st
 
     def write(self, rec: dict, steps_per_s: float):
         self.jsonl.write(json.dumps(rec) + "\n")
@@ -60,10 +113,14 @@ class RunLog:
             for k, v in rec.items():
                 if isinstance(v, (int, float)) and k != "env_steps":
                     self.tb.add_scalar(k, v, rec["env_steps"])
-        self.bar.n = min(rec["env_steps"], self.bar.total)
-        self.bar.set_postfix_str(
-            f"{steps_per_s:,.0f} st/s  stage {rec['stage']}  SR {rec['window_success_rate']:.2f}"
-            f" ({rec['window_episodes']} ep)  ret {rec['episode_return']:.1f}", refresh=False)
+        status = (f"{steps_per_s:,.0f} st/s  stage {rec['stage']}  SR "
+                  f"{rec['window_success_rate']:.2f} ({rec['window_episodes']} ep)  ret "
+                  f"{rec['episode_return']:.1f}")
+        if self.max_minutes > 0:
+            self.bar.status = self.progress(rec["env_steps"], steps_per_s)["text"] + " | " + status
+        else:
+            self.bar.n = min(rec["env_steps"], self.bar.total)
+            self.bar.set_postfix_str(status, refresh=False)
         self.bar.refresh()
 
     def message(self, text: str):

@@ -20,6 +20,10 @@ is not produced: trainers must not bootstrap through a time-out transition
 
 from __future__ import annotations
 
+import contextlib
+import io
+import re
+import sys
 from typing import Optional
 
 import flax.struct
@@ -32,8 +36,27 @@ from envs.config import EnvConfig, validate
 from envs.robot import Robot
 from envs.worlds import WorldBank
 
+# brax imports mujoco.mjx, whose warp backend prints "Failed to import warp: No module named
+# 'warp'" and the same for mujoco_warp to stdout wherever the optional GPU package warp is
+# absent (everywhere we run: we use no MuJoCo). Those two lines are dropped; anything else the
+# import prints (warp present but broken, say) is passed on.
+_WARP_ABSENT = re.compile(r"Failed to import (mujoco_)?warp: No module named '?warp'?\s*")
+
+
+def _import_brax_env():
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            from brax.envs.base import Env, State as BraxState
+    finally:
+        rest = [ln for ln in out.getvalue().splitlines() if not _WARP_ABSENT.fullmatch(ln)]
+        if rest:
+            print("\n".join(rest), file=sys.stdout)
+    return Env, BraxState
+
+
 try:  # brax is a declared dependency; the fallback keeps the env usable where it is absent
-    from brax.envs.base import Env as _BraxEnv, State
+    _BraxEnv, State = _import_brax_env()
 except ImportError:  # pragma: no cover - exercised on machines without brax
     import abc
 
