@@ -8,6 +8,7 @@ every field once, before anything compiles, and names the bad one.
 from __future__ import annotations
 
 import dataclasses
+import math
 import importlib.util
 import os
 import sys
@@ -111,7 +112,12 @@ def _coerce(text: str, typ, where: str):
                 return False
             raise ValueError(text)
         if typ is int:
-            return int(float(text)) if "e" in text.lower() else int(text)
+            if "e" not in text.lower():
+                return int(text)
+            x = float(text)  # 1e6 is a count users write; 2.5e0 or 1e400 is no int
+            if not math.isfinite(x) or x != int(x):
+                raise ValueError(text)
+            return int(x)
         if typ is float:
             return float(text)
         if typ is str:
@@ -212,6 +218,56 @@ def validate(cfg: Config) -> Config:
     need(slots >= a.history + 2, "train.replay_capacity",
          f"must hold at least agent.history + 2 = {a.history + 2} steps per robot "
          f"({t.num_envs} robots)")
+    # Issue 11: values the checks above let through, and combinations of fields.
+    import math
+
+    for sec in ("agent", "curriculum", "train"):
+        for f in dataclasses.fields(getattr(cfg, sec)):
+            v = getattr(getattr(cfg, sec), f.name)
+            if any(isinstance(x, float) and not math.isfinite(x)
+                   for x in (v if isinstance(v, tuple) else (v,))):
+                need(False, f"{sec}.{f.name}", "must be finite")
+    need(min(a.td3_hidden) >= 1, "agent.td3_hidden", "must list positive widths")
+    need(a.td3_policy_noise >= 0, "agent.td3_policy_noise", "must be >= 0")
+    need(a.td3_noise_clip >= 0, "agent.td3_noise_clip", "must be >= 0")
+    need(len(a.td3_expl_noise) == 2 and min(a.td3_expl_noise) >= 0, "agent.td3_expl_noise",
+         "must be two noise scales (from, to), each >= 0")
+    need(a.td3_expl_decay_steps >= 1, "agent.td3_expl_decay_steps", "must be >= 1")
+    need(0 <= t.seed < 2 ** 32, "train.seed", "must lie in [0, 2^32) (jax.random.PRNGKey keeps "
+         "32 bits)")
+    need(isinstance(t.run_dir, str) and t.run_dir.strip() != "", "train.run_dir",
+         "must name a folder")
+    held = slots * t.num_envs  # transitions the replay buffer holds
+    need(t.learning_starts <= held, "train.learning_starts",
+         f"must not exceed the {held:,} transitions the replay buffer holds (learning would "
+         f"never start)")
+    windows = t.num_envs * (slots - a.history)
+    need(a.batch_size <= windows, "agent.batch_size",
+         f"must not exceed the {windows:,} windows of T = {a.history} steps the replay buffer "
+         f"holds ({t.num_envs} robots x ({slots} rows - T)); raise train.replay_capacity")
+    shortest = min(int(m) for m in cfg.env.max_steps)
+    need(a.history <= shortest, "agent.history",
+         f"T must not exceed the shortest episode (env.max_steps: {shortest} steps)")
+    # Device memory: the replay buffer (obs, action 2, reward and 3 flags per transition,
+    # counted as 4 bytes each) and the world bank (uint8 occupancy + uint32 field per cell).
+    replay_b = held * (cfg.env.obs_size + 2 + 4) * 4
+    bank_b = cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.grid_size ** 2 * 5
+    limit, where = 64 * 2 ** 30, "the 64 GiB allowed where the device does not report its memory"
+    try:
+        import jax
+
+        dev = jax.devices()[0]
+        total = (dev.memory_stats() or {}).get("bytes_limit")
+        if total:
+            limit = int(0.8 * total)
+            where = f"80% of the {total / 2 ** 30:.1f} GiB of the {dev.device_kind}"
+    except Exception:  # noqa: BLE001 - a backend that cannot say: the fixed cap stands
+        pass
+    sec, name = ("train", "replay_capacity") if replay_b >= bank_b else ("env", "worlds_per_level")
+    need(replay_b + bank_b <= limit, f"{sec}.{name}",
+         f"the replay buffer ({held:,} transitions, {replay_b / 2 ** 30:.1f} GiB) and the world "
+         f"bank ({bank_b / 2 ** 30:.1f} GiB) need more than {where}; lower "
+         f"train.replay_capacity (or train.num_envs), env.worlds_per_level or env.arena_size")
     return cfg
 
 

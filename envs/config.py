@@ -7,11 +7,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from typing import Tuple
 
 
 class ConfigError(ValueError):
     """A configuration value is out of range; the message names the field."""
+
+
+# Grid cells per side: a world's distance field costs O(side^3) to build (envs/grid.py).
+MAX_GRID = 8192
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,12 +131,28 @@ def validate(cfg: EnvConfig) -> EnvConfig:
         if not cond:
             raise ConfigError(f"env.{field}: {msg}, got {getattr(cfg, field)!r}")
 
+    # Shapes and finiteness first, so that no check below fails on them (an IndexError on a
+    # one-value range, an OverflowError on an infinite arena).
+    for name, typ in typing.get_type_hints(EnvConfig).items():
+        v, args = getattr(cfg, name), typing.get_args(typ)
+        if args and Ellipsis not in args:
+            need(isinstance(v, tuple) and len(v) == len(args), name,
+                 f"expected {len(args)} values (lo, hi)")
+        if any(isinstance(x, float) and not math.isfinite(x)
+               for x in (v if isinstance(v, tuple) else (v,))):
+            need(False, name, "must be finite")
     need(cfg.arena_size > 2.0, "arena_size", "must exceed 2 m")
     need(0.01 <= cfg.cell_size <= 0.5, "cell_size", "must lie in [0.01, 0.5] m")
     need(abs(cfg.grid_size * cfg.cell_size - cfg.arena_size) < 1e-6, "cell_size",
          "must divide arena_size")
+    need(cfg.grid_size <= MAX_GRID, "arena_size",
+         f"arena_size / cell_size must be at most {MAX_GRID} cells per side")
     need(cfg.worlds_per_level >= 1, "worlds_per_level", "must be >= 1")
     need(cfg.pairs_per_world >= 1, "pairs_per_world", "must be >= 1")
+    need(4 * cfg.pairs_per_world <= cfg.grid_size ** 2, "pairs_per_world",
+         f"must be at most grid cells / 4 = {cfg.grid_size ** 2 // 4} (the generator draws 4 "
+         f"candidate cells per pair)")
+    need(cfg.clearance >= 0, "clearance", "must be >= 0")
     need(cfg.goal_distance == (0.0, 0.0) or 0 < cfg.goal_distance[0] <= cfg.goal_distance[1],
          "goal_distance", "must be (0, 0) (the levels' ranges) or 0 < lo <= hi")
     need(cfg.dt > 0, "dt", "must be positive")
@@ -142,7 +163,7 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.ang_acc_max > 0, "ang_acc_max", "must be positive")
     need(cfg.n_beams >= 4, "n_beams", "must be >= 4")
     need(cfg.max_range > cfg.cell_size, "max_range", "must exceed one cell")
-    need(cfg.raycast_iters >= 1, "raycast_iters", "must be >= 1")
+    need(1 <= cfg.raycast_iters <= 4096, "raycast_iters", "must lie in [1, 4096]")
     need(cfg.raycast_unroll >= 0, "raycast_unroll", "must be >= 0 (0 = by backend)")
     need(cfg.n_segments >= 8 and cfg.n_segments % 4 == 0, "n_segments",
          "eq. 1 needs d divisible by 4 and at least 8")
@@ -153,6 +174,7 @@ def validate(cfg: EnvConfig) -> EnvConfig:
          "must list six positive episode lengths, one per level")
     need(cfg.eval_max_steps > 0, "eval_max_steps", "must be positive")
     need(cfg.goal_dist_scale > 0, "goal_dist_scale", "must be positive")
+    need(cfg.turn_threshold >= 0, "turn_threshold", "must be >= 0")
     for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7"):
         need(getattr(cfg, lam) >= 0, lam, "reward weights are magnitudes and must be >= 0")
     need(cfg.wander_delta >= 0, "wander_delta", "must be >= 0")
