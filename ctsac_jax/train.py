@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 
@@ -27,6 +28,12 @@ from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
 
 class NonFiniteLoss(RuntimeError):
     pass
+
+
+def _terminate_as_interrupt(signum, frame):
+    """SIGTERM (a scheduler's preemption, `kill`) ends the run as Ctrl-C does: the loop stops
+    after the chunk in flight, the last state is checkpointed and the summary written."""
+    raise KeyboardInterrupt
 
 
 def _new_run_dir(cfg: Config) -> str:
@@ -73,7 +80,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     compiled = chunk.lower(ts, trainer.bank).compile()
     compile_s = time.time() - t
     say(f"compiled the training chunk in {compile_s:.1f} s")
-    log = RunLog(run_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet)
+    log = RunLog(run_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
+                 max_minutes=cfg.train.max_minutes, t0=t_start)
     stage_times = progress["stage_times"]
     prev_stage = int(ts.cur.stage)
     if not stage_times:
@@ -87,6 +95,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                     stage_times=stage_times, refresh=progress["refresh"])
         ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.policy_params(ts_.agent)))
 
+    old_term = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         while True:
             t_chunk = time.time()
@@ -129,6 +138,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         raise SystemExit(f"error: {e}")
     except KeyboardInterrupt:
         status = "interrupted"
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     log.close()
     if last_good != progress["chunks"]:
         save(ts, progress["chunks"])

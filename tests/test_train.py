@@ -142,3 +142,49 @@ def test_learning_raises_success_on_an_easy_level(tmp_path):
         after.append(_level1_success(tr, ts.agent))
     mean = sum(after) / len(after)
     assert mean >= 0.5 and mean >= before + 0.25, (before, after)
+
+
+def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
+    """Preemption: SIGTERM during training writes a checkpoint of the last chunk and a summary,
+    exits with status 0 within seconds, and the run resumes from that checkpoint."""
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "ctsac_jax.train", "--quiet", "--config", "smoke",
+           f"train.run_dir={tmp_path}", "train.total_env_steps=100000000",
+           "train.checkpoint_every=1000"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 600
+        metrics = None
+        while time.time() < deadline and p.poll() is None:
+            found = [os.path.join(r, "metrics.jsonl") for r, _, f in os.walk(tmp_path)
+                     if "metrics.jsonl" in f]
+            if found and os.path.getsize(found[0]) > 0:
+                metrics = found[0]
+                break
+            time.sleep(1)
+        assert metrics, "training never logged a chunk"
+        t = time.time()
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err[-2000:]
+        assert time.time() - t < 60
+    finally:
+        if p.poll() is None:
+            p.kill()
+    run = os.path.dirname(metrics)
+    s = json.load(open(os.path.join(run, "summary.json")))
+    assert s["status"] == "interrupted"
+    from ctsac_jax.checkpoint import Checkpointer
+
+    ck = Checkpointer(run)
+    step = ck.latest()
+    ck.close()
+    n = len(open(metrics).read().splitlines())
+    assert step == n, "the checkpoint is the last chunk's"
+    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", run,
+                        f"train.total_env_steps={s['env_steps'] + 1}"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.load(open(os.path.join(run, "summary.json")))["env_steps"] > s["env_steps"]
