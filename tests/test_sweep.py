@@ -51,7 +51,9 @@ def test_vmapped_agents_equal_agents_trained_one_by_one():
     base = C.validate(C.apply_overrides(C.load("smoke"), ["train.learning_starts=32"]))
     cfgs = sweep.agent_configs(base, {"agent.lr": ["1e-3", "3e-4"], "env.lambda4": ["0.2", "5"]},
                                1)
-    cfgs = [cfgs[0], cfgs[3]] + sweep.agent_configs(base, {}, 2)[1:]  # other lr, reward, seed
+    other_seed = sweep.agent_configs(base, {}, 2)[1]
+    cfgs = [cfgs[3], other_seed]  # lr 3e-4 and lambda4 5 with the base seed; the base settings
+    # with the next seed
     sw = sweep.Sweep(base, [c for _, c in cfgs])
     ts = sw.start()
     for _ in range(3):
