@@ -33,3 +33,15 @@ def test_bank(cfg):
     from envs.test_worlds import build_test_bank
 
     return build_test_bank(cfg)
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Batch-1 torch beside JAX's thread pool on 2 cores: OpenMP spinning costs 100x. For the
+    export tests (pytestmark = pytest.mark.usefixtures("one_torch_thread"))."""
+    import torch
+
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)

@@ -100,13 +100,7 @@ def random_histories(T, B=16, seed=0):
     return obs, first, valid
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """Batch-1 torch beside JAX's thread pool on 2 cores: OpenMP spinning costs 100x."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
