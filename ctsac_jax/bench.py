@@ -267,6 +267,42 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
     return out
 
 
+def bench_parallel(config="ctsac_gpu", overrides=(), devices=(1,), reps=5):
+    """Training-chunk throughput of the plain single-device program beside the data-parallel
+    one (parallel.py) on meshes of `devices` devices (1: the overhead of the sharded path
+    alone). Same config, seed and world bank for every variant."""
+    from ctsac_jax import config as config_mod, parallel
+    from ctsac_jax.trainer import Trainer
+
+    cfg = config_mod.validate(config_mod.apply_overrides(config_mod.load(config), [
+        "train.learning_starts=0", *overrides]))
+    base = Trainer(cfg)
+    out = dict(device=_device_name(), parallel=[])
+    for n in (0, *devices):
+        tr = base if n == 0 else Trainer(cfg, bank=base.bank, mesh=parallel.make_mesh(n))
+        ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
+        t = time.perf_counter()
+        c = tr.jit_chunk().lower(ts, tr.bank).compile()
+        comp = time.perf_counter() - t
+        ts, _ = _sync(c(ts, tr.bank))  # past the replay's warm-up
+        secs = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            ts, _ = _sync(c(ts, tr.bank))
+            secs.append(time.perf_counter() - t)
+        sec = float(np.median(secs))
+        row = dict(path="plain" if n == 0 else f"sharded x{n}", robots=tr.N,
+                   batch=cfg.agent.batch_size, env_steps_per_s=tr.steps_per_chunk() / sec,
+                   updates_per_s=cfg.train.chunk_rounds * cfg.train.grad_steps / sec,
+                   ms_per_chunk=1000 * sec, compile_s=comp)
+        if n:
+            row["vs_plain"] = out["parallel"][0]["ms_per_chunk"] / row["ms_per_chunk"]
+        out["parallel"].append(row)
+        print(json.dumps(row), flush=True)
+        del ts, c
+    return out
+
+
 def bench_latency(sizes=(("compact", 128), ("paper", 1024)), reps=200):
     """Batch-1 decision time of the exported torch policy on a CPU: raw 360-beam scan ->
     clustering and normalisation -> history of T states -> actor -> (v, w), one torch thread
@@ -307,14 +343,14 @@ def _print(res):
                              for k in keys))
 
     print(f"device: {res.get('device')}")
-    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "latency"):
+    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "parallel", "latency"):
         show(res.get(k), k)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ctsac_jax.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("env", "raycast", "train", "latency"))
+    ap.add_argument("what", choices=("env", "raycast", "train", "parallel", "latency"))
     ap.add_argument("--robots", type=int, nargs="*", default=None,
                     help="robot counts (default: 1k 4k 16k 64k on a GPU, 256 on a CPU)")
     ap.add_argument("--steps", type=int, default=100)
@@ -325,6 +361,11 @@ def main(argv=None):
                     help="time the update of these configs' agents: NAME:B1,B2,... (batches)")
     ap.add_argument("--chunks", nargs="*", default=[],
                     help="training-chunk throughput: name:embed:robots:grad_steps")
+    ap.add_argument("--config", default="ctsac_gpu", help="parallel: the config to time")
+    ap.add_argument("--devices", type=int, nargs="*", default=[1],
+                    help="parallel: mesh sizes beside the plain program")
+    ap.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
+                    help="parallel: config overrides")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     gpu = jax.default_backend() != "cpu"
@@ -341,6 +382,8 @@ def main(argv=None):
                    for c in a.configs]
         res = bench_train(sizes if (a.sizes or not configs) else [], a.batches, chunks, a.dtype,
                           configs=configs)
+    elif a.what == "parallel":
+        res = bench_parallel(a.config, a.set, a.devices)
     else:
         res = bench_latency(sizes)
     _print(res)

@@ -85,6 +85,7 @@ class TrainConfig:
     run_dir: str = "runs"
     bank_refresh_chunks: int = 0  # regenerate the world bank every k chunks, 0 = never
     eval_episodes: int = 0  # per test world at the end of training, 0 = skip
+    devices: int = 0  # (ours) devices the robots are split over (parallel.py); 0 = all visible
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,6 +215,7 @@ def validate(cfg: Config) -> Config:
     need(t.checkpoint_every >= 1, "train.checkpoint_every", "must be >= 1")
     need(t.bank_refresh_chunks >= 0, "train.bank_refresh_chunks", "must be >= 0")
     need(t.eval_episodes >= 0, "train.eval_episodes", "must be >= 0")
+    need(t.devices >= 0, "train.devices", "must be >= 0 (0: every visible device)")
     slots = t.replay_capacity // t.num_envs
     need(slots >= a.history + 2, "train.replay_capacity",
          f"must hold at least agent.history + 2 = {a.history + 2} steps per robot "
@@ -253,6 +255,7 @@ def validate(cfg: Config) -> Config:
     replay_b = held * (cfg.env.obs_size + 2 + 4) * 4
     bank_b = cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.grid_size ** 2 * 5
     limit, where = 64 * 2 ** 30, "the 64 GiB allowed where the device does not report its memory"
+    n_dev = device_count(cfg)
     try:
         import jax
 
@@ -261,6 +264,8 @@ def validate(cfg: Config) -> Config:
         if total:
             limit = int(0.8 * total)
             where = f"80% of the {total / 2 ** 30:.1f} GiB of the {dev.device_kind}"
+            if n_dev > 1:  # the buffer is split over the devices, the bank copied on each
+                replay_b //= n_dev
     except Exception:  # noqa: BLE001 - a backend that cannot say: the fixed cap stands
         pass
     sec, name = ("train", "replay_capacity") if replay_b >= bank_b else ("env", "worlds_per_level")
@@ -269,6 +274,24 @@ def validate(cfg: Config) -> Config:
          f"bank ({bank_b / 2 ** 30:.1f} GiB) need more than {where}; lower "
          f"train.replay_capacity (or train.num_envs), env.worlds_per_level or env.arena_size")
     return cfg
+
+
+def device_count(cfg: Config) -> int:
+    """How many devices a run splits its robots over; checks the counts divide evenly."""
+    import jax
+
+    t, visible = cfg.train, jax.device_count()
+    n = t.devices or visible
+    if n > visible:
+        raise ConfigError(f"train.devices: {n} asked for, {visible} visible")
+    if n > 1:
+        if t.num_envs % n:
+            raise ConfigError(f"train.num_envs: {t.num_envs} robots do not split evenly over "
+                              f"{n} devices (train.devices={t.devices}, 0 = all)")
+        if cfg.agent.batch_size % n:
+            raise ConfigError(f"agent.batch_size: {cfg.agent.batch_size} does not split evenly "
+                              f"over {n} devices (train.devices={t.devices}, 0 = all)")
+    return n
 
 
 def load(path: str) -> Config:

@@ -57,13 +57,20 @@ def can_sample(rb: Replay, T: int):
     return rb.size >= T + 1
 
 
-def sample(rb: Replay, key, batch: int, T: int):
-    """B windows: obs/first (B, T+1, ...), action/reward/term/trunc (B, T, ...)."""
+def draw(rb: Replay, key, batch: int, T: int):
+    """Where B windows start: (start row, robot), each (B,)."""
     k1, k2 = jax.random.split(key)
     robot = jax.random.randint(k1, (batch,), 0, rb.robots)
     span = jnp.maximum(rb.size - T, 1)  # window starts among the oldest size - T rows
     offset = jax.random.randint(k2, (batch,), 0, span)
-    return window(rb, rb.ptr - rb.size + offset, robot, T)
+    return rb.ptr - rb.size + offset, robot
+
+
+def sample(rb: Replay, key, batch: int, T: int, window_fn=None):
+    """B windows: obs/first (B, T+1, ...), action/reward/term/trunc (B, T, ...). window_fn
+    replaces `window` (parallel.window_sampler: a buffer split over devices)."""
+    start, robot = draw(rb, key, batch, T)
+    return (window_fn or window)(rb, start, robot, T)
 
 
 def window(rb: Replay, start, robot, T: int):

@@ -20,7 +20,7 @@ import time
 import jax
 import numpy as np
 
-from ctsac_jax import config as config_mod
+from ctsac_jax import config as config_mod, parallel
 from ctsac_jax.checkpoint import Checkpointer
 from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
@@ -37,7 +37,16 @@ def _terminate_as_interrupt(signum, frame):
 
 
 def _new_run_dir(cfg: Config) -> str:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
+    now = time.time()
+    if jax.process_count() > 1:  # every host must name the same folder: host 0's clock
+        from jax.experimental import multihost_utils
+
+        now = float(multihost_utils.broadcast_one_to_all(np.float64(now)))
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
+        d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}")
+        os.makedirs(d, exist_ok=True)
+        return d
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
     d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}")
     n = 1
     while os.path.exists(d):
@@ -57,30 +66,42 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     if run_dir is None:
         run_dir = _new_run_dir(cfg)
     os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        json.dump(config_mod.to_dict(cfg), f, indent=1)
+    # Several hosts: host 0 writes the run's files; the others log to their own subfolder.
+    primary = jax.process_index() == 0
+    log_dir = run_dir if primary else os.path.join(run_dir, f"process{jax.process_index()}")
+    os.makedirs(log_dir, exist_ok=True)
+    quiet = quiet or not primary
+    if primary:
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump(config_mod.to_dict(cfg), f, indent=1)
     say = print if not quiet else (lambda *a, **k: None)
     say(f"run folder: {run_dir}")
     say(f"backend: {jax.default_backend()} ({jax.devices()[0].device_kind}); "
         f"{cfg.train.num_envs} robots, {cfg.agent.network} embed {cfg.agent.embed}, "
         f"curriculum {cfg.curriculum.mode}")
     t = time.time()
-    trainer = Trainer(cfg)
+    n_dev = config_mod.device_count(cfg)
+    mesh = parallel.make_mesh(n_dev) if n_dev > 1 else None  # one device: the plain program
+    trainer = Trainer(cfg, mesh=mesh)
     say(f"world bank: {trainer.bank.n_worlds} worlds in {time.time() - t:.1f} s")
+    if mesh is not None:
+        say(f"data parallel: {cfg.train.num_envs // n_dev} robots and batch "
+            f"{cfg.agent.batch_size // n_dev} on each of {n_dev} devices "
+            f"({jax.process_count()} host{'s' if jax.process_count() > 1 else ''})")
     ckpt = Checkpointer(run_dir)
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     progress = dict(chunks=0, elapsed_s=0.0, stage_times=[], refresh=0)
     if resume:
         ts, progress, step = ckpt.restore(ts)
         if progress.get("refresh", 0):
-            trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
+            trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]), cfg.env))
         say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")
     chunk = trainer.jit_chunk()
     t = time.time()
     compiled = chunk.lower(ts, trainer.bank).compile()
     compile_s = time.time() - t
     say(f"compiled the training chunk in {compile_s:.1f} s")
-    log = RunLog(run_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
+    log = RunLog(log_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
                  max_minutes=cfg.train.max_minutes, t0=t_start)
     stage_times = progress["stage_times"]
     prev_stage = int(ts.cur.stage)
@@ -131,7 +152,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             r = cfg.train.bank_refresh_chunks
             if r and progress["chunks"] % r == 0:
                 progress["refresh"] += 1
-                trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
+                trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]),
+                                                        cfg.env))
     except NonFiniteLoss as e:
         log.close()
         ckpt.close()
@@ -145,7 +167,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         save(ts, progress["chunks"])
     ckpt.close()
     wall = time.time() - t_start
-    recs = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    recs = [json.loads(x) for x in open(os.path.join(log_dir, "metrics.jsonl"))]
     lvl1 = [r["level1/success"] for r in recs if "level1/success" in r]
     summary = dict(
         status=status, run_dir=run_dir, backend=jax.default_backend(),
@@ -157,15 +179,15 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         env_steps_per_s=round(int(ts.env_steps) / max(time.time() - t_loop + elapsed0, 1e-9)),
         stage_times=stage_times,
         level1_success_first_last=[lvl1[0], lvl1[-1]] if lvl1 else None)
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+    with open(os.path.join(log_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
-    png = plot_curves(run_dir)
+    png = plot_curves(log_dir)
     say(f"{status}: {summary['env_steps']:,} env steps, {summary['updates']:,} updates, stage "
         f"{summary['final_stage']}, window success {summary['window_success_rate']:.2f}, "
         f"{wall / 60:.1f} min")
     say(f"curves: {png}\nsummary: {os.path.join(run_dir, 'summary.json')}\n"
         f"checkpoints: {ckpt.dir}")
-    if cfg.train.eval_episodes:
+    if cfg.train.eval_episodes and primary:
         from ctsac_jax.evaluate import evaluate_run
 
         evaluate_run(run_dir, runs=cfg.train.eval_episodes)
@@ -186,6 +208,7 @@ def parse(argv=None):
 
 def main(argv=None):
     a = parse(argv)
+    parallel.initialize()  # several hosts: before anything touches a device
     try:
         if a.resume:
             path = os.path.join(a.resume, "config.json")

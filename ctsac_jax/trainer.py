@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from ctsac_jax import curriculum as cur_mod
+from ctsac_jax import parallel
 from ctsac_jax import replay as rb_mod
 from ctsac_jax.config import Config
 from ctsac_jax.sac import SAC, hyper as agent_hyper
@@ -60,9 +61,14 @@ def bank_key(cfg: Config, refresh: int = 0):
 
 
 class Trainer:
-    def __init__(self, cfg: Config, bank: WorldBank | None = None):
+    def __init__(self, cfg: Config, bank: WorldBank | None = None, mesh=None):
+        """mesh: a `parallel.make_mesh` to split the robots over its devices (None: one
+        device, the program unchanged)."""
         self.cfg = cfg
-        self.bank = bank if bank is not None else build_bank(bank_key(cfg), cfg.env)
+        self.mesh = mesh
+        self._window = None if mesh is None else parallel.window_sampler(mesh, rb_mod.window)
+        self._state_sh = None
+        self.bank = self.place(bank if bank is not None else build_bank(bank_key(cfg), cfg.env))
         self.env = NavEnv(cfg.env, self.bank)
         self.agent = make_agent(cfg, cfg.env.obs_size)
         self.N = cfg.train.num_envs
@@ -73,10 +79,26 @@ class Trainer:
         # Built once: a fresh jax.jit per init() call would compile the reset again.
         self._reset = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))
 
+    # ---- placement over devices ---------------------------------------------------------------
+    def place(self, bank: WorldBank) -> WorldBank:
+        """The world bank where the chunk reads it: copied on every device of the mesh."""
+        return bank if self.mesh is None else parallel.copy_to_all(bank, self.mesh)
+
+    def state_sharding(self):
+        if self._state_sh is None:
+            shape = jax.eval_shape(self._init, jax.random.PRNGKey(0), self.bank, hyper(self.cfg))
+            self._state_sh = parallel.state_sharding(shape, self.mesh, self.N)
+        return self._state_sh
+
     # ---- state ----------------------------------------------------------------------------
     def init(self, key, bank: WorldBank | None = None, hp: dict | None = None) -> TrainState:
         bank = self.bank if bank is None else bank
         hp = hyper(self.cfg) if hp is None else hp
+        if self.mesh is None:
+            return self._init(key, bank, hp)
+        return jax.jit(self._init, out_shardings=self.state_sharding())(key, bank, hp)
+
+    def _init(self, key, bank: WorldBank, hp: dict) -> TrainState:
         c, N, T, D = self.cfg, self.N, self.T, self.cfg.env.obs_size
         k_agent, k_env, key = jax.random.split(key, 3)
         cur = cur_mod.init(c.curriculum, self.L, N)
@@ -165,7 +187,7 @@ class Trainer:
         def learn(agent_state):
             def one(a_state, k):
                 k1, k2 = jax.random.split(k)
-                batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, self.T)
+                batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, self.T, self._window)
                 a_state, aux = self.agent.update(a_state, batch, k2, alpha)
                 return a_state, {kk: aux[kk] for kk in self.loss_keys}
 
@@ -206,7 +228,11 @@ class Trainer:
         return self.N * t.update_every * t.chunk_rounds
 
     def jit_chunk(self):
-        return jax.jit(self.chunk, donate_argnums=(0,))
+        if self.mesh is None:
+            return jax.jit(self.chunk, donate_argnums=(0,))
+        sh, rep = self.state_sharding(), parallel.replicated(self.mesh)
+        return jax.jit(self.chunk, in_shardings=(sh, rep), out_shardings=(sh, rep),
+                       donate_argnums=(0,))
 
 
 def make_train(cfg: Config, bank: WorldBank | None = None):

@@ -44,6 +44,7 @@ OUT_OF_RANGE = {
     "train.max_minutes": ["-1"], "train.chunk_rounds": ["0"], "train.checkpoint_every": ["0"],
     "train.seed": ["-1", "4294967296"], "train.run_dir": ["", "  "],
     "train.bank_refresh_chunks": ["-1"], "train.eval_episodes": ["-1"],
+    "train.devices": ["-1", "100000"],
     "env.arena_size": ["2", "-20", "1000"], "env.cell_size": ["0", "0.6", "0.03"],
     "env.worlds_per_level": ["0", "100000"], "env.pairs_per_world": ["0", "20000"],
     "env.clearance": ["-0.1"], "env.goal_distance": ["1", "3,1", "-1,2"], "env.dt": ["0"],

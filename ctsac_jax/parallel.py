@@ -1,0 +1,133 @@
+"""Data parallelism over a device mesh: robots, their environment states and their replay rows
+are split over the devices; networks, optimisers, the curriculum and the world bank are copied
+on each.
+
+The training program is the single-device program: `jax.jit` with `NamedSharding`s partitions it
+(GSPMD), so every device steps its own robots and the curriculum sees all of them (its counts
+are reductions over the robot axis, which XLA turns into all-reduces): one stage for all. Two
+places need more than annotations:
+- Replay sampling. The window indices are drawn for the global batch, as on one device; each
+  device gathers the windows of its own robots (the others read as zeros) and a reduce-scatter
+  sums them, so each device ends with its slice of the global batch, equal to the
+  single-device batch, without moving the buffer (a plain gather over a sharded axis would
+  all-gather it).
+- The update then runs on a batch split over the devices with replicated parameters; the
+  batch means in the losses become all-reduces, so the gradient is averaged over devices.
+Several hosts: `initialize()` before anything touches a device; the mesh then spans every
+host's devices and orbax writes each checkpoint once, restorable on any device count.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+AXIS = "robots"
+
+
+def initialize() -> bool:
+    """Joins a multi-host job when its standard variables are set (JAX_COORDINATOR_ADDRESS,
+    JAX_NUM_PROCESSES, JAX_PROCESS_ID; or a cluster JAX detects itself: SLURM, Open MPI, ...
+    with CTSAC_DISTRIBUTED=1). Returns whether it did. Must run before the first device use."""
+    if not (os.environ.get("JAX_COORDINATOR_ADDRESS") or os.environ.get("CTSAC_DISTRIBUTED")):
+        return False
+    try:  # CPU hosts (and the tests' CPU processes) need a collectives library; GPUs use NCCL
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    except (AttributeError, ValueError):  # pragma: no cover - a jax without the option
+        pass
+    if os.environ.get("JAX_COORDINATOR_ADDRESS"):
+        jax.distributed.initialize(
+            coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
+            num_processes=int(os.environ["JAX_NUM_PROCESSES"]),
+            process_id=int(os.environ["JAX_PROCESS_ID"]))
+        return True
+    if os.environ.get("CTSAC_DISTRIBUTED") == "1":
+        jax.distributed.initialize()
+        return True
+    return False
+
+
+def make_mesh(n: int = 0) -> Mesh:
+    """A one-axis mesh over the first n devices (0: all of them, every host's)."""
+    devs = jax.devices()
+    if n > len(devs):
+        raise ValueError(f"train.devices={n}: only {len(devs)} devices are visible")
+    return Mesh(np.array(devs[:n or len(devs)]), (AXIS,))
+
+
+def _robot_axis(path, leaf, robots: int):
+    """Which axis of a TrainState leaf indexes robots (None: the leaf is copied)."""
+    names = [getattr(p, "name", getattr(p, "key", None)) for p in path]
+    shape = getattr(leaf, "shape", ())
+    if names[0] == "replay":
+        ax = 1
+    elif names[0] in ("env", "hist_obs", "hist_first", "hist_valid") or names[-1] == "robot_ticket":
+        ax = 0
+    else:
+        return None
+    return ax if len(shape) > ax and shape[ax] == robots else None
+
+
+def state_sharding(ts, mesh: Mesh, robots: int):
+    """NamedShardings for a TrainState (or its abstract shape)."""
+    def one(path, leaf):
+        ax = _robot_axis(path, leaf, robots)
+        spec = P() if ax is None else P(*([None] * ax + [AXIS]))
+        return NamedSharding(mesh, spec)
+
+    return jax.tree_util.tree_map_with_path(one, ts)
+
+
+def replicated(mesh: Mesh):
+    return NamedSharding(mesh, P())
+
+
+def copy_to_all(tree, mesh: Mesh):
+    """The same host values (every host computes them from the same seed) on every device of
+    the mesh. jax.device_put would first compare them across hosts, and NaN (the bank's
+    'no heading' marker) never compares equal."""
+    sh = replicated(mesh)
+
+    def one(x):
+        x = np.asarray(x)
+        return jax.make_array_from_callback(x.shape, sh, lambda idx: x[idx])
+
+    return jax.tree.map(one, tree)
+
+
+def window_sampler(mesh: Mesh, window_fn):
+    """A `window(rb, start, robot, T)` for a replay buffer split over robots: the same batch as
+    `window_fn` on one device, left split over the batch axis."""
+    n = mesh.devices.size
+    rb_spec = lambda rb: jax.tree.map(  # noqa: E731
+        lambda x: P(None, AXIS) if x.ndim >= 2 else P(), rb)
+
+    def sample(rb, start, robot, T):
+        def local(rb_l, start, robot):
+            per = rb_l.obs.shape[1]
+            lo = jax.lax.axis_index(AXIS) * per
+            mine = (robot >= lo) & (robot < lo + per)
+            part = window_fn(rb_l, start, jnp.clip(robot - lo, 0, per - 1), T)
+
+            def keep(x):
+                m = mine.reshape(mine.shape + (1,) * (x.ndim - 1))
+                x = jnp.where(m, x, jnp.zeros_like(x))
+                # bools are summed as integers: exactly one device holds each window
+                y = jax.lax.psum_scatter(x.astype(jnp.int32) if x.dtype == bool else x, AXIS,
+                                         scatter_dimension=0, tiled=True)
+                return y > 0 if x.dtype == bool else y
+
+            return jax.tree.map(keep, part)
+
+        B = start.shape[0]
+        if B % n:
+            raise ValueError(f"agent.batch_size={B} must divide over {n} devices")
+        out_spec = {k: P(AXIS) for k in ("obs", "first", "action", "reward", "term", "trunc")}
+        return jax.shard_map(local, mesh=mesh, in_specs=(rb_spec(rb), P(), P()),
+                             out_specs=out_spec, check_vma=False)(rb, start, robot)
+
+    return sample
