@@ -38,20 +38,29 @@ from envs.worlds import WorldBank
 
 # brax imports mujoco.mjx, whose warp backend prints "Failed to import warp: No module named
 # 'warp'" and the same for mujoco_warp to stdout wherever the optional GPU package warp is
-# absent (everywhere we run: we use no MuJoCo). Those two lines are dropped; anything else the
-# import prints (warp present but broken, say) is passed on.
+# absent (everywhere we run: the MJX check, envs/mjx_env.py, uses MJX's JAX backend, not warp).
+# Those two lines are dropped; anything else the import prints (warp present but broken, say)
+# is passed on.
 _WARP_ABSENT = re.compile(r"Failed to import (mujoco_)?warp: No module named '?warp'?\s*")
 
 
-def _import_brax_env():
+@contextlib.contextmanager
+def drop_warp_notices():
+    """Runs an import that may pull in mujoco.mjx (brax, envs.mjx_scene) without the two
+    'warp absent' lines; whatever else it prints is passed on."""
     out = io.StringIO()
     try:
         with contextlib.redirect_stdout(out):
-            from brax.envs.base import Env, State as BraxState
+            yield
     finally:
         rest = [ln for ln in out.getvalue().splitlines() if not _WARP_ABSENT.fullmatch(ln)]
         if rest:
             print("\n".join(rest), file=sys.stdout)
+
+
+def _import_brax_env():
+    with drop_warp_notices():
+        from brax.envs.base import Env, State as BraxState
     return Env, BraxState
 
 
@@ -248,6 +257,17 @@ class NavEnv(_BraxEnv):
         return State(pipeline_state=s, obs=obs, reward=zero, done=zero, metrics=metrics,
                      info=info)
 
+    def _drive(self, bank: WorldBank, s: NavState, v_cmd, w_cmd):
+        """One control period of the robot under the command: (the state with the robot moved,
+        whether its body now overlaps an occupied cell). envs/mjx_env.py replaces this with
+        physics."""
+        cfg = self.cfg
+        G = cfg.grid_size
+        rb = robot_mod.step(s.robot, v_cmd, w_cmd, s.lag_tau, s.slip, cfg)
+        wall = raycast.body_distance(bank.occ.reshape(-1), s.world * (G * G), G, cfg.cell_size,
+                                     rb.pos, int(np.ceil(cfg.robot_radius / cfg.cell_size)) + 1)
+        return s.replace(robot=rb), wall < cfg.robot_radius
+
     def step_with(self, bank: WorldBank, state: State, action, auto_reset: bool = True,
                   lam: dict | None = None) -> State:
         """One step; `lam` overrides the reward weights (envs.reward.weights, may be traced)."""
@@ -256,7 +276,8 @@ class NavEnv(_BraxEnv):
         key, k_noise, k_reset = jax.random.split(s.key, 3)
         act_buf = jnp.concatenate([action[None].astype(jnp.float32), s.act_buf[:-1]])
         v_c, w_c = robot_mod.command(act_buf[s.act_delay], cfg)
-        rb = robot_mod.step(s.robot, v_c, w_c, s.lag_tau, s.slip, cfg)
+        driven, wall_hit = self._drive(bank, s, v_c, w_c)
+        rb = driven.robot
         t = s.t + 1
 
         # Dynamic discs move and reverse where their next position would overlap a wall.
@@ -269,10 +290,8 @@ class NavEnv(_BraxEnv):
         dyn_pos = jnp.where((on & ~blocked)[:, None], nxt, s.dyn_pos)
         dyn_vel = jnp.where(blocked[:, None], -s.dyn_vel, s.dyn_vel)
 
-        wall = raycast.body_distance(bank.occ.reshape(-1), s.world * (G * G), G, cfg.cell_size,
-                                     rb.pos, int(np.ceil(cfg.robot_radius / cfg.cell_size)) + 1)
         disc_gap = jnp.linalg.norm(dyn_pos - rb.pos, axis=-1) - s.dyn_rad
-        collided = (wall < cfg.robot_radius) | jnp.any(on & (disc_gap < cfg.robot_radius))
+        collided = wall_hit | jnp.any(on & (disc_gap < cfg.robot_radius))
         d_goal = jnp.linalg.norm(s.goal - rb.pos)
         reached = (d_goal < cfg.goal_radius) & ~collided
         limit = (self._max_steps[s.level] if self.episode_steps is None
@@ -285,9 +304,9 @@ class NavEnv(_BraxEnv):
         hist, hist_t, hist_n = reward_mod.wander_store(s.hist, s.hist_t, s.hist_n, rb.pos, t,
                                                        cfg.wander_stride)
 
-        moved = s.replace(robot=rb, t=t, dyn_pos=dyn_pos, dyn_vel=dyn_vel, hist=hist,
-                          hist_t=hist_t, hist_n=hist_n, act_buf=act_buf,
-                          key=key, path_len=s.path_len + jnp.linalg.norm(rb.pos - s.robot.pos))
+        moved = driven.replace(t=t, dyn_pos=dyn_pos, dyn_vel=dyn_vel, hist=hist,
+                               hist_t=hist_t, hist_n=hist_n, act_buf=act_buf, key=key,
+                               path_len=s.path_len + jnp.linalg.norm(rb.pos - s.robot.pos))
         if auto_reset:
             fresh = self._draw_episode(bank, k_reset, state.info["level_probs"])
             nxt_s = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, moved)
