@@ -253,3 +253,23 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
             raise RuntimeError(f"level {lv + 1}: could not generate worlds with a reachable goal")
         parts.append(part)
     return stack_bank(parts)
+
+
+def bank_from_occupancy(cfg: EnvConfig, occ, pairs, headings) -> WorldBank:
+    """A bank of one world per (start x, y, goal x, y) pair on one occupancy grid, with the
+    given start headings and no dynamic discs: hand-made scenes for tests and physics
+    figures, without the generator (nothing checks that the goal is reachable)."""
+    occ = jnp.asarray(occ, bool)
+    if occ.shape != (cfg.grid_size, cfg.grid_size):
+        raise ValueError(f"bank_from_occupancy: grid {occ.shape}, the config needs "
+                         f"{(cfg.grid_size, cfg.grid_size)}")
+    c, W, P = cfg.cell_size, len(pairs), cfg.pairs_per_world
+    field = grid.pack_field(occ, grid.body_clearance(occ, c), c)
+    rep = lambda x: jnp.broadcast_to(x, (W,) + x.shape)  # noqa: E731
+    return WorldBank(occ=rep(occ.astype(jnp.uint8)), field=rep(field),
+                     pairs=jnp.broadcast_to(jnp.asarray(pairs, jnp.float32)[:, None], (W, P, 4)),
+                     n_pairs=jnp.ones(W, jnp.int32), spawn=jnp.zeros((W, P, 2)),
+                     heading=jnp.asarray(headings, jnp.float32),
+                     n_dynamic=jnp.zeros(W, jnp.int32),
+                     level_start=jnp.arange(W, dtype=jnp.int32),
+                     level_count=jnp.ones(W, jnp.int32))

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs import boxes, grid, mjx_scene
+from envs import boxes, mjx_scene
 from envs.config import ConfigError, EnvConfig
-from envs.worlds import WorldBank
+from envs.worlds import bank_from_occupancy
 
 CFG = EnvConfig(arena_size=4.0, pairs_per_world=8, range_noise_std=(0.0, 0.0),
                 beam_dropout=(0.0, 0.0), obs_delay=(0, 0), action_delay=(0, 0), n_dynamic=0)
@@ -29,20 +29,6 @@ def _occupancy():
     return occ
 
 
-def _bank(occ, pairs, headings) -> WorldBank:
-    """One world per start/goal pair, all on `occ` (the fields the envs read, no generator)."""
-    c, W, P = CFG.cell_size, len(pairs), CFG.pairs_per_world
-    o = jnp.asarray(occ)
-    field = grid.pack_field(o, grid.body_clearance(o, c), c)
-    rep = lambda x: jnp.broadcast_to(x, (W,) + x.shape)  # noqa: E731
-    pr = jnp.broadcast_to(jnp.asarray(pairs, jnp.float32)[:, None], (W, P, 4))
-    return WorldBank(occ=rep(o.astype(jnp.uint8)), field=rep(field), pairs=pr,
-                     n_pairs=jnp.ones(W, jnp.int32), spawn=jnp.zeros((W, P, 2)),
-                     heading=jnp.asarray(headings, jnp.float32), n_dynamic=jnp.zeros(W, jnp.int32),
-                     level_start=jnp.arange(W, dtype=jnp.int32),
-                     level_count=jnp.ones(W, jnp.int32))
-
-
 # Robot 0 drives straight at half speed along y = 1; robot 1 drives at full speed into the east
 # wall (its inner face at x = 3.8, so the body touches it at x = 3.6); robots 2-5 stand still
 # at poses where the LiDAR sees walls, the pillar, the bar and corners at several headings.
@@ -57,7 +43,7 @@ def rollout():
     from envs.mjx_env import MjxNavEnv
     from envs.nav_env import NavEnv
 
-    bank = _bank(_occupancy(), PAIRS, HEADINGS)
+    bank = bank_from_occupancy(CFG, _occupancy(), PAIRS, HEADINGS)
     env = MjxNavEnv(CFG, bank, episode_steps=1000)
     kin = NavEnv(CFG, env.bank)
     R = len(PAIRS)
@@ -171,3 +157,57 @@ def test_bad_input_message_reaches_the_user(capsys):
         E.main(["r", "--sim", "mjx", "--friction", "-1"])
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert err.endswith("--friction: every value must be a finite number >= 0, got -1"), err
+
+
+def test_mjx_runs_reuse_the_kinematic_draws_and_settings_tile_the_bank():
+    from ctsac_jax import sim2sim
+    from envs.mjx_env import make_bank, tile_physics
+
+    W, C, R = 3, 4, 5
+    worlds, keys = sim2sim.run_layout(W, C, R, seed=7)
+    for w in range(W):  # the keys evaluate.evaluate gives world w's runs, at every setting
+        kin = np.asarray(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(7), w), R))
+        for c in range(C):
+            idx = sim2sim.runs_of(C, R, w, c)
+            np.testing.assert_array_equal(keys[idx], kin)
+            assert np.all(worlds[idx] == w * C + c)
+    bank = make_bank(bank_from_occupancy(CFG, _occupancy(), PAIRS[:2], HEADINGS[:2]), CFG,
+                     mjx_scene.RobotSpec())
+    tiled, combos = tile_physics(bank, [0.3, 1.0], [0.02, 1.5])
+    assert combos == [(0.3, 0.02), (0.3, 1.5), (1.0, 0.02), (1.0, 1.5)]
+    for w in range(2):
+        for c, (mu, tau) in enumerate(combos):
+            t = w * len(combos) + c
+            assert float(tiled.friction[t]) == pytest.approx(mu)
+            assert float(tiled.motor_limit[t]) == pytest.approx(tau)
+            np.testing.assert_array_equal(tiled.pairs[t], bank.pairs[w])
+            np.testing.assert_array_equal(tiled.box_pos[t], bank.box_pos[w])
+    assert list(tiled.level_start) == [0, 4] and list(tiled.level_count) == [4, 4]
+    with pytest.raises(ValueError, match="motor limit must be"):
+        tile_physics(bank, [1.0], [0.0])
+
+
+def test_side_by_side_table_and_plot(tmp_path):
+    from ctsac_jax import evaluate as E, sim2sim
+
+    def entry(success, times):
+        n = len(success)
+        s = np.asarray(success, float)
+        return E.summarize(dict(success=s, collision=1 - s, timeout=np.zeros(n),
+                                steps=np.full(n, 10.0), path_length=np.ones(n),
+                                time_to_goal=np.asarray(times, float) * s))
+
+    kin = [entry([1, 1], [10, 10]), entry([1, 0], [20, 0])]
+    var = [entry([1, 0], [12, 0]), entry([0, 0], [0, 0])]
+    name = sim2sim.variant_name("p", 0.3, 0.02)
+    res = dict(worlds=["A", "B"], methods={
+        "p": dict(per_world=kin, overall=entry([1, 1, 1, 0], [10, 10, 20, 0])),
+        name: dict(per_world=var, overall=entry([1, 0, 0, 0], [12, 0, 0, 0]), friction=0.3,
+                   motor_limit=0.02)},
+        sim2sim=[dict(policy="p", kinematic="p", variants=[name])])
+    text = sim2sim.side_by_side(res)
+    assert "| world | kinematic | MJX mu=0.3, tau=0.02 N m |" in text
+    assert "| A | 1.00 / 10.0 | 0.50 / 24.0 |" in text  # SET = mean time / SR
+    assert "| B | 0.50 / 40.0 | 0.00 / - |" in text
+    sim2sim.plot(res, str(tmp_path / "s.png"))
+    assert (tmp_path / "s.png").stat().st_size > 0
