@@ -4,6 +4,7 @@ at most 1000 steps a run, all runs of a world in one vmapped, jitted rollout.
 
     python -m ctsac_jax.evaluate RUN_DIR [RUN_DIR ...] [--planner rrt_star_dwa far]
         [--runs 100] [--max-steps 1000] [--map MAP.yaml --start X Y YAW --goal X Y] [--out DIR]
+        [--sim mjx [--friction 0.3,1.0] [--motor-limit 0.02,1.5]]
 
 Metrics per world and overall: success rate (SR), collision and time-out rates (Wilson 95% CIs),
 mean time to goal of the successful runs and mean path length (bootstrap 95% CIs), and the
@@ -11,6 +12,11 @@ success-rate-weighted exploration time SET = (mean time to goal of successful ru
 seconds (the paper does not define SET; lower is better, and it grows as SR falls). Outputs:
 results.json, results.md, sr_set.png (bars with CIs, as the paper's Fig. 7 d-f) and
 trajectories.png (each world with every method's runs drawn over it).
+
+--sim mjx adds a sim-to-sim check (ctsac_jax/sim2sim.py): each policy also runs in MuJoCo MJX
+physics (envs/mjx_env.py) at every floor friction x wheel motor torque limit (N m), from the same
+starts, goals and sensor draws; results.md then ends with a side-by-side table (SR / SET per
+world, kinematic vs each MJX setting) and sim2sim.png shows it as bars.
 """
 
 from __future__ import annotations
@@ -34,9 +40,10 @@ from envs.nav_env import NavEnv
 PLANNER_NAMES = ("rrt_star_dwa", "far")
 
 
-def rollout_policy(env: NavEnv, bank, world: int, agent, params, keys, max_steps: int, T: int):
-    """All runs of one world at once; a finished run is frozen. Returns numpy arrays.
-    The jitted rollout is built once per (env, agent, length) and takes the world as data."""
+def rollout_policy(env: NavEnv, bank, world, agent, params, keys, max_steps: int, T: int):
+    """All runs at once, of one world or of `world[i]` for run i; a finished run is frozen.
+    Returns numpy arrays. The jitted rollout is built once per (env, agent, length) and takes
+    the bank and the worlds as data."""
     R = keys.shape[0]
     f = _compiled_rollout(env, agent, max_steps, T)
     out, traj, start = f(bank, jnp.asarray(world, jnp.int32), params, keys)
@@ -54,7 +61,8 @@ def _compiled_rollout(env: NavEnv, agent, max_steps: int, T: int):
 def _make_rollout(env: NavEnv, agent, max_steps: int, T: int):
     def rollout(bank, world, params, keys):
         R = keys.shape[0]
-        st = jax.vmap(lambda k: env.reset_with(bank, k, world=world))(keys)
+        worlds = jnp.broadcast_to(world, (R,))
+        st = jax.vmap(lambda k, w: env.reset_with(bank, k, world=w))(keys, worlds)
         last = jnp.arange(T) == T - 1
         hist = (jnp.zeros((R, T, env.observation_size)).at[:, -1].set(st.obs),
                 jnp.broadcast_to(last, (R, T)), jnp.broadcast_to(last, (R, T)))
@@ -205,9 +213,17 @@ def plot_bars(res, out: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = list(res["methods"])
     W = len(res["worlds"])
     fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * W + 3), 3.8))
+    bar_panels(axes, res, list(res["methods"]))
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def bar_panels(axes, res, names):
+    """SR and SET bars with CIs per world and overall for the methods `names` on two axes."""
+    W = len(res["worlds"])
     width = 0.8 / max(len(names), 1)
     for ax, key, label in ((axes[0], "SR", "success rate"), (axes[1], "SET_s", "SET (s)")):
         for j, n in enumerate(names):
@@ -224,9 +240,6 @@ def plot_bars(res, out: str):
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylim(0, 1.05)
     axes[0].legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
 
 
 def plot_trajectories(res, trajs, bank, cfg: EnvConfig, out: str, per_method: int = 10):
@@ -269,11 +282,19 @@ def plot_trajectories(res, trajs, bank, cfg: EnvConfig, out: str, per_method: in
 
 
 def write_outputs(res, trajs, bank, cfg, out_dir: str):
+    """results.json, results.md, sr_set.png, trajectories.png; with a sim-to-sim check also
+    its side-by-side table (in results.md) and sim2sim.png."""
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "results.json"), "w") as f:
         json.dump(res, f, indent=1)
+    text = markdown(res)
+    if res.get("sim2sim"):
+        from ctsac_jax import sim2sim
+
+        text += "\n" + sim2sim.side_by_side(res)
+        sim2sim.plot(res, os.path.join(out_dir, "sim2sim.png"))
     with open(os.path.join(out_dir, "results.md"), "w") as f:
-        f.write(markdown(res))
+        f.write(text)
     plot_bars(res, os.path.join(out_dir, "sr_set.png"))
     plot_trajectories(res, trajs, bank, cfg, os.path.join(out_dir, "trajectories.png"))
     return out_dir
@@ -301,6 +322,14 @@ def main(argv=None):
     ap.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"))
     ap.add_argument("--out", default=None, help="output folder (default: eval-<time>)")
+    ap.add_argument("--sim", default="kinematic", choices=("kinematic", "mjx"),
+                    help="mjx: also run each policy in MuJoCo MJX physics (sim-to-sim check)")
+    ap.add_argument("--friction", default=None,
+                    help="with --sim mjx: wheel-floor friction values, comma-separated "
+                         "(default 0.3,1.0)")
+    ap.add_argument("--motor-limit", default=None,
+                    help="with --sim mjx: wheel motor torque limits in N m, comma-separated "
+                         "(default 0.02,1.5)")
     a = ap.parse_args(argv)
     from ctsac_jax.policy_io import PolicyLoadError
     from envs.maps import MapError, MapWorld
@@ -309,6 +338,23 @@ def main(argv=None):
         ap.error("give at least one RUN_DIR or --planner")
     if a.runs < 1 or a.max_steps < 1:
         ap.error("--runs and --max-steps must be positive")
+    physics = None
+    if a.sim == "mjx":
+        from ctsac_jax import sim2sim
+
+        if a.planner:
+            ap.error("--sim mjx checks trained policies; evaluate planners without it")
+        if not a.runs_dirs:
+            ap.error("--sim mjx needs at least one RUN_DIR")
+        try:
+            physics = (sim2sim.parse_values(a.friction or sim2sim.DEFAULT_FRICTIONS,
+                                            "--friction", positive=False),
+                       sim2sim.parse_values(a.motor_limit or sim2sim.DEFAULT_MOTOR_LIMITS,
+                                            "--motor-limit", positive=True))
+        except ValueError as e:
+            ap.error(str(e))
+    elif a.friction is not None or a.motor_limit is not None:
+        ap.error("--friction and --motor-limit need --sim mjx")
     try:
         methods = [PolicyMethod(p) for p in a.runs_dirs] + [PlannerMethod(p) for p in a.planner]
         cfg = methods[0].cfg.env if a.runs_dirs else EnvConfig()
@@ -328,9 +374,21 @@ def main(argv=None):
         if seen[m.name] > 1:
             m.name = f"{m.name}#{seen[m.name]}"
     res, trajs, bank = evaluate(methods, cfg, a.runs, a.max_steps, a.seed, bank, names)
+    files = "results.json, results.md, sr_set.png, trajectories.png"
+    if physics is not None:
+        res["sim2sim"] = []
+        for m in methods:
+            variants, tr, info = sim2sim.evaluate_mjx(m, cfg, bank, *physics, runs=a.runs,
+                                                      max_steps=a.max_steps, seed=a.seed)
+            res["methods"].update(variants)
+            trajs.update(tr)
+            res["sim2sim"].append(info)
+        files += ", sim2sim.png"
     out = write_outputs(res, trajs, bank, cfg, a.out or time.strftime("eval-%Y%m%d-%H%M%S"))
     print(markdown(res))
-    print(f"written: {out}/results.json, results.md, sr_set.png, trajectories.png")
+    if physics is not None:
+        print(sim2sim.side_by_side(res))
+    print(f"written: {out}/{files}")
     return 0
 
 
