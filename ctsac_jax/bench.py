@@ -1,4 +1,4 @@
-"""Throughput and latency figures: `python -m ctsac_jax.bench {env,raycast,train,latency}`.
+"""Throughput and latency figures: `python -m ctsac_jax.bench {env,raycast,train,latency,mjx}`.
 
   env      full environment step (dynamics, ray casting, clustering, reward, auto-reset with
            new worlds) under a goal-seeking controller, robot-steps/s at several robot counts,
@@ -7,6 +7,10 @@
   raycast  the ray caster's loop-unroll and iteration variants (for tuning on a new device)
   train    SAC update time (compact and paper sizes), compile time, training-chunk throughput
   latency  batch-1 decision time of the exported PyTorch policy, preprocessing included
+  mjx      robot-steps/s of the MJX physics environment (envs/mjx_env.py) beside the kinematic
+           one, on the same test worlds (or --world K), robot count and goal-seeking driver
+  tracking how the MJX robot follows the kinematic robot's command profile at each floor
+           friction x motor limit (--friction, --motor-limit): speed-up, wheel slip, turn rate
 
 Figures are printed as a table and, with --json PATH, written as JSON.
 """
@@ -295,6 +299,129 @@ def bench_latency(sizes=(("compact", 128), ("paper", 1024)), reps=200):
                        f"{os.cpu_count()} cores)", latency=rows)
 
 
+def _robot_steps(env, bank, n, steps, reps):
+    """(robot-steps/s, compile s, episodes ended per 1000 robot-steps) of `steps` auto-reset
+    steps of n robots under greedy_policy, one jitted call."""
+    cfg = env.cfg
+    reset = jax.jit(jax.vmap(env.reset_with, in_axes=(None, 0, None)))
+    st = _sync(reset(bank, jax.random.split(jax.random.PRNGKey(1), n), env.default_level_probs))
+
+    def run(st, bank):
+        def body(s, _):
+            s = jax.vmap(env.step_with, in_axes=(None, 0, 0))(bank, s, greedy_policy(s.obs, cfg))
+            return s, s.done.sum()
+        return jax.lax.scan(body, st, None, length=steps)
+
+    t = time.perf_counter()
+    c = jax.jit(run).lower(st, bank).compile()
+    compile_s = time.perf_counter() - t
+    sec = _time(lambda: c(st, bank), reps=reps)
+    _, dones = c(st, bank)
+    return n * steps / sec, compile_s, 1000 * float(jnp.sum(dones)) / (n * steps)
+
+
+def bench_mjx(sizes, steps=20, world=None, reps=3, json_path=None):
+    """MJX vs kinematic environment on the six test worlds (robots spread over them by the
+    auto-reset) or on test world `world` (1-based) alone. With json_path the figures are
+    rewritten there after every row (an MJX compile takes minutes on a CPU: a run stopped by
+    a timeout keeps what it measured)."""
+    from envs.config import EnvConfig
+    from envs.mjx_env import MjxNavEnv
+    from envs.nav_env import NavEnv
+    from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
+    from envs.worlds import WorldBank
+
+    cfg = EnvConfig()
+    bank = build_test_bank(cfg)
+    names = list(TEST_WORLD_NAMES)
+    if world is not None:
+        keep = {f: getattr(bank, f)[world - 1: world] for f in bank.__dataclass_fields__
+                if f not in ("level_start", "level_count")}
+        bank = WorldBank(level_start=jnp.zeros(1, jnp.int32), level_count=jnp.ones(1, jnp.int32),
+                         **keep)
+        names = names[world - 1: world]
+    kin = NavEnv(cfg, bank)
+    mj = MjxNavEnv(cfg, bank)
+    rows = []
+    res = dict(device=_device_name(), worlds=names, wall_slots=mj.n_slots,
+               physics_steps_per_control_step=mj.n_sub, physics_dt=mj.spec.physics_dt,
+               steps_per_call=steps, mjx=rows)
+    for n in sizes:
+        for sim, env, b in (("kinematic", kin, bank), ("mjx", mj, mj.bank)):
+            try:
+                sps, comp, eps = _robot_steps(env, b, n, steps, reps)
+            except Exception as e:  # e.g. out of memory at the largest count
+                rows.append(dict(robots=n, sim=sim, error=str(e).splitlines()[0][:200]))
+                continue
+            rows.append(dict(robots=n, sim=sim, robot_steps_per_s=sps,
+                             physics_steps_per_s=sps * mj.n_sub if sim == "mjx" else None,
+                             compile_s=comp, episodes_per_1k_steps=eps))
+            print(json.dumps(rows[-1]), flush=True)
+            prev = rows[-2] if len(rows) > 1 else {}
+            if sim == "mjx" and prev.get("robots") == n and prev.get("robot_steps_per_s"):
+                rows[-1]["kinematic_over_mjx"] = prev["robot_steps_per_s"] / sps
+            if json_path:
+                with open(json_path, "w") as f:
+                    json.dump(res, f, indent=1)
+    return res
+
+
+def bench_tracking(frictions, motor_limits):
+    """Full speed ahead from rest for 1.5 s, then full speed with w = w_max for 1.5 s, in an
+    empty 8 m arena: the command profile (the kinematic robot without lag or slip), the MJX
+    robot's true speed and turn rate, and its wheel odometry, per physics setting."""
+    from envs.config import EnvConfig
+    from envs.mjx_env import MjxNavEnv, tile_physics
+    from envs.worlds import bank_from_occupancy
+
+    cfg = EnvConfig(arena_size=8.0, pairs_per_world=8, range_noise_std=(0.0, 0.0),
+                    beam_dropout=(0.0, 0.0), obs_delay=(0, 0), action_delay=(0, 0), n_dynamic=0)
+    g = cfg.grid_size
+    occ = np.ones((g, g), bool)
+    occ[2:-2, 2:-2] = False
+    env = MjxNavEnv(cfg, bank_from_occupancy(cfg, occ, [(1.0, 2.0, 7.0, 7.0)], [0.0]),
+                    episode_steps=1000)
+    bank, combos = tile_physics(env.bank, frictions, motor_limits)
+    C, n = len(combos), 15
+    acts = jnp.concatenate([jnp.tile(jnp.array([[1.0, 0.0]]), (n, 1)),
+                            jnp.tile(jnp.array([[1.0, 1.0]]), (n, 1))])
+
+    def run(bank):
+        st = jax.vmap(lambda w: env.reset_with(bank, jax.random.PRNGKey(0), world=w))(
+            jnp.arange(C))
+
+        def body(st, a):
+            st = jax.vmap(lambda s: env.step_with(bank, s, a, auto_reset=False))(st)
+            p = st.pipeline_state
+            return st, (p.ref, p.robot.x, p.robot.y, p.robot.theta, p.robot.v, st.done)
+
+        return jax.lax.scan(body, st, acts)[1]
+
+    ref, x, y, th, odo, done = (np.asarray(a) for a in jax.jit(run)(bank))
+    x0, y0 = 1.0, 2.0
+    px = np.concatenate([np.full((1, C), x0), x]), np.concatenate([np.full((1, C), y0), y])
+    speed = np.hypot(np.diff(px[0], axis=0), np.diff(px[1], axis=0)) / cfg.dt
+    yaw_rate = np.diff(np.unwrap(np.concatenate([np.zeros((1, C)), th]), axis=0),
+                       axis=0) / cfg.dt
+    rows = []
+    for c, (mu, tau) in enumerate(combos):
+        reach = np.nonzero(speed[:n, c] >= 0.9 * cfg.v_max)[0]
+        rows.append(dict(
+            friction=mu, motor_limit=tau,
+            ref_time_to_90pct_s=float((np.argmax(ref[:n, c, 0] >= 0.9 * cfg.v_max) + 1) * cfg.dt),
+            time_to_90pct_s=float((reach[0] + 1) * cfg.dt) if len(reach) else None,
+            speed_at_0p5s=float(speed[4, c]), ref_at_0p5s=float(ref[4, c, 0]),
+            odometry_at_0p5s=float(odo[4, c]),
+            speed_at_1p5s=float(speed[n - 1, c]),
+            turn_rate_last_1s=float(yaw_rate[-10:, c].mean()),
+            turn_speed_last_1s=float(speed[-10:, c].mean()),
+            ended_early=bool(done[:, c].any())))
+        print(json.dumps(rows[-1]), flush=True)
+    return dict(device=_device_name(), physics_dt=env.spec.physics_dt,
+                command="v = v_max for 1.5 s, then v = v_max, w = w_max for 1.5 s",
+                v_max=cfg.v_max, w_max=cfg.w_max, tracking=rows)
+
+
 def _print(res):
     def show(rows, title):
         if not rows:
@@ -307,17 +434,21 @@ def _print(res):
                              for k in keys))
 
     print(f"device: {res.get('device')}")
-    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "latency"):
+    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "latency", "mjx",
+              "tracking"):
         show(res.get(k), k)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ctsac_jax.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("env", "raycast", "train", "latency"))
+    ap.add_argument("what", choices=("env", "raycast", "train", "latency", "mjx", "tracking"))
     ap.add_argument("--robots", type=int, nargs="*", default=None,
                     help="robot counts (default: 1k 4k 16k 64k on a GPU, 256 on a CPU)")
-    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=None,
+                    help="environment steps per timed call (default: env 100, mjx 20)")
+    ap.add_argument("--world", type=int, default=None,
+                    help="mjx: time on this test world (1-6) alone (default: all six)")
     ap.add_argument("--sizes", nargs="*", default=None, help="name:embed, e.g. compact:128")
     ap.add_argument("--batches", type=int, nargs="*", default=[256])
     ap.add_argument("--dtype", default=None, choices=("float32", "bfloat16"))
@@ -325,13 +456,17 @@ def main(argv=None):
                     help="time the update of these configs' agents: NAME:B1,B2,... (batches)")
     ap.add_argument("--chunks", nargs="*", default=[],
                     help="training-chunk throughput: name:embed:robots:grad_steps")
+    ap.add_argument("--friction", default="0.3,1.0", help="tracking: frictions, comma-separated")
+    ap.add_argument("--motor-limit", default="0.02,1.5",
+                    help="tracking: wheel torque limits in N m, comma-separated")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     gpu = jax.default_backend() != "cpu"
     sizes = [(s.split(":")[0], int(s.split(":")[1])) for s in a.sizes] if a.sizes else \
         [("compact", 128), ("paper", 1024)]
     if a.what == "env":
-        res = bench_env(a.robots or ([1024, 4096, 16384, 65536] if gpu else [256]), a.steps)
+        res = bench_env(a.robots or ([1024, 4096, 16384, 65536] if gpu else [256]),
+                        a.steps or 100)
     elif a.what == "raycast":
         res = bench_raycast(n=(a.robots or [16384 if gpu else 256])[0])
     elif a.what == "train":
@@ -341,6 +476,22 @@ def main(argv=None):
                    for c in a.configs]
         res = bench_train(sizes if (a.sizes or not configs) else [], a.batches, chunks, a.dtype,
                           configs=configs)
+    elif a.what == "mjx":
+        if (a.steps is not None and a.steps < 1) or any(n < 1 for n in a.robots or []):
+            ap.error("--steps and --robots must be positive")
+        if a.world is not None and not 1 <= a.world <= 6:
+            ap.error(f"--world must be a test world 1-6, got {a.world}")
+        res = bench_mjx(a.robots or ([256, 1024, 4096] if gpu else [16]), a.steps or 20,
+                        a.world, json_path=a.json)
+    elif a.what == "tracking":
+        from ctsac_jax.sim2sim import parse_values
+
+        try:
+            fr = parse_values(a.friction, "--friction", positive=False)
+            ml = parse_values(a.motor_limit, "--motor-limit", positive=True)
+        except ValueError as e:
+            ap.error(str(e))
+        res = bench_tracking(fr, ml)
     else:
         res = bench_latency(sizes)
     _print(res)
