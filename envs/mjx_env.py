@@ -6,8 +6,8 @@ heading, dynamic discs, sensor noise, delays), the LiDAR's beam layout, clusteri
 normalisation and observation, the reward, the goal and time-out rules, auto-reset. Three things
 are replaced:
   - motion: the policy's (v, w) command, shaped by the kinematic robot's acceleration limits
-    (envs.robot.step with no lag and no slip), becomes wheel speed targets; MuJoCo velocity
-    actuators turn them into torques clipped at the motor limit, and 20 physics steps per
+    (envs.robot.step with no lag and no slip), becomes wheel speed targets; PI wheel-speed
+    loops turn them into torques clipped at the motor limit, and 20 physics steps per
     control step (envs/mjx_scene.py) move the robot on its wheels and caster. Lag and slip are
     whatever the physics produces: the kinematic env's randomised lag and slip are not used.
   - odometry: v and w in the observation come from the wheel encoders, as a real robot
@@ -64,6 +64,7 @@ class MjxNavState(NavState):
 
     data: mjx.Data
     ref: jax.Array  # (2,) the acceleration-limited (v, w) the wheel controller tracks
+    integ: jax.Array  # (2,) the wheel PI loops' integral terms, as set-point shifts, rad/s
 
 
 def _fields(x) -> dict:
@@ -181,7 +182,8 @@ class MjxNavEnv(NavEnv):
     # ---- NavEnv hooks -------------------------------------------------------------------------
     def _draw_episode(self, bank, key, level_probs, world=None) -> MjxNavState:
         s = super()._draw_episode(bank, key, level_probs, world)
-        return MjxNavState(**_fields(s), data=self._place(bank, s), ref=jnp.zeros(2))
+        return MjxNavState(**_fields(s), data=self._place(bank, s), ref=jnp.zeros(2),
+                           integ=jnp.zeros(2))
 
     def wheel_targets(self, v, w):
         """Wheel speeds (left, right), rad/s, of a differential drive at (v, w)."""
@@ -196,26 +198,32 @@ class MjxNavEnv(NavEnv):
         return Robot(x=d.qpos[0], y=d.qpos[1], theta=_yaw(d.qpos[3:7]),
                      v=sp.wheel_radius * (wl + wr) / 2, w=sp.wheel_radius * (wr - wl) / sp.track)
 
-    def physics(self, m, d):
-        """n_sub physics steps; (data, least contact distance of the body to a wall, m)."""
-        body = self.ids.body_geom
+    def physics(self, m, d, target, integ, limit):
+        """n_sub physics steps with the wheel PI loops (RobotSpec) tracking `target` (rad/s);
+        (data, new integral terms, least contact distance of the body to a wall, m)."""
+        body, sp = self.ids.body_geom, self.spec
+        dofs = jnp.asarray(self.ids.wheel_dofs)
+        gain, cap = sp.ki / sp.kv * sp.physics_dt, limit / sp.kv
 
-        def sub(d, _):
-            d = mjx.step(m, d)
+        def sub(carry, _):
+            d, integ = carry
+            d = mjx.step(m, d.replace(ctrl=(target + integ).astype(d.ctrl.dtype)))
+            integ = jnp.clip(integ + gain * (target - d.qvel[dofs]), -cap, cap)
             c = d._impl.contact
             mine = (c.geom1 == body) | (c.geom2 == body)
-            return d, jnp.min(jnp.where(mine, c.dist, jnp.inf), initial=jnp.inf)
+            return (d, integ), jnp.min(jnp.where(mine, c.dist, jnp.inf), initial=jnp.inf)
 
-        d, gaps = jax.lax.scan(sub, d, None, length=self.n_sub)
-        return d, gaps.min()
+        (d, integ), gaps = jax.lax.scan(sub, (d, integ), None, length=self.n_sub)
+        return d, integ, gaps.min()
 
     def _drive(self, bank, s: MjxNavState, v_cmd, w_cmd):
         prof = robot_mod.step(Robot(x=0.0, y=0.0, theta=0.0, v=s.ref[0], w=s.ref[1]), v_cmd,
                               w_cmd, 0.0, 0.0, self.cfg)
         ref = jnp.stack([prof.v, prof.w])
-        d = s.data.replace(ctrl=self.wheel_targets(ref[0], ref[1]).astype(s.data.ctrl.dtype))
-        d, gap = self.physics(self.model_for(bank, s.world), d)
-        return s.replace(robot=self.odometry(d), data=d, ref=ref), gap < 0.0
+        d, integ, gap = self.physics(self.model_for(bank, s.world), s.data,
+                                     self.wheel_targets(ref[0], ref[1]), s.integ,
+                                     bank.motor_limit[s.world])
+        return s.replace(robot=self.odometry(d), data=d, ref=ref, integ=integ), gap < 0.0
 
     def _scan(self, bank, s: MjxNavState, key):
         cfg = self.cfg

@@ -53,10 +53,17 @@ class RobotSpec:
     com_x: float = -0.05
     com_height: float = 0.05
     caster_x: float = -0.10  # (ours) Burger-like rear ball caster, frictionless
-    # (ours) motor and controller: torque = clip(kv * (target - wheel speed), +-motor_limit).
+    # (ours) motor and controller, a PI wheel-speed loop as in a servo's firmware:
+    # torque = clip(kv * e + ki * integral(e), +-motor_limit), e = target - wheel speed, the
+    # integral clamped so that its torque stays within the limit (anti-windup). The P part is a
+    # MuJoCo velocity actuator (integrated implicitly: stiff loops stay stable even when a wheel
+    # spins free); the I part shifts its set point once per physics step (envs/mjx_env.py).
     # kv: the wheel's reflected inertia (m/2 * r^2 + wheel ~ 5.7e-4 kg m^2) over a 20 ms time
-    # constant; motor_limit: a Dynamixel XL430's stall torque, about 1.5 N m.
+    # constant; ki: integral time kv / ki = 0.1 s, damping ratio about 1.1 on the ground. A P
+    # loop alone left a 15% yaw-rate error in a 1 m/s, 1 rad/s turn (the wheels carry a steady
+    # differential torque there). motor_limit: a Dynamixel XL430's stall torque, about 1.5 N m.
     kv: float = 0.03
+    ki: float = 0.3
     motor_limit: float = 1.5
     floor_friction: float = 1.0  # sliding friction of wheel on floor (MuJoCo's default 1)
     # (ours) scene. The body is a sphere of radius env.robot_radius centred above the axle at
@@ -91,7 +98,7 @@ def validate_spec(spec: RobotSpec, cfg: EnvConfig) -> RobotSpec:
         v = getattr(spec, f.name)
         need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
              f.name, "must be a finite number")
-    for name in ("chassis_mass", "wheel_mass", "wheel_radius", "track", "kv", "motor_limit",
+    for name in ("chassis_mass", "wheel_mass", "wheel_radius", "track", "kv", "ki", "motor_limit",
                  "wall_height", "lidar_height", "physics_dt", "com_height"):
         need(getattr(spec, name) > 0, name, "must be positive")
     need(spec.floor_friction >= 0, "floor_friction", "must be >= 0")
