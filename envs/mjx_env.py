@@ -12,13 +12,16 @@ are replaced:
     whatever the physics produces: the kinematic env's randomised lag and slip are not used.
   - odometry: v and w in the observation come from the wheel encoders, as a real robot
     reports them (a slipping wheel reads speed the body does not have);
-  - LiDAR ranges to walls: mjx.ray from the body's centre along the body-fixed beams, against
-    the merged wall boxes (dynamic discs are added by the same analytic caster as the kinematic
-    env, envs.raycast.cast_discs).
+  - LiDAR ranges to walls: mjx.ray from the LiDAR site (above the axle's midpoint, which is
+    the robot's position) along the body-fixed beams, against the merged wall boxes (dynamic
+    discs are added by the same analytic caster as the kinematic env, envs.raycast.cast_discs).
 Collision with a wall: the body sphere (radius env.robot_radius) in contact with any wall box
-(MuJoCo contact distance < 0) at any of the control step's physics steps. The boxes cover
-exactly the occupied cells (envs/boxes.py), so this is geometrically the kinematic rule
-(distance to the nearest occupied cell < robot_radius), tested where the physics put the robot.
+(MuJoCo contact distance < 0) at any of the control step's physics steps (MJX finds contacts at
+the start of a step, so a touch is seen at most one 5 ms step late). The boxes cover exactly the
+occupied cells (envs/boxes.py), so this is geometrically the kinematic rule (distance to the
+nearest occupied cell < robot_radius), tested where the physics put the robot and at every
+physics step rather than once per control step; contacts are what the simulator itself
+reports, and the same contacts stop the robot.
 Dynamic discs are not bodies in the scene: they move by the kinematic rule, rays see them
 analytically, and touching one is a collision by the kinematic rule. Since any collision ends
 the episode, no contact with them needs a physical response.
