@@ -147,8 +147,10 @@ class MjxNavEnv(NavEnv):
         self.n_slots = int(self.bank.box_pos.shape[1])
         self.n_sub = mjx_scene.substeps(spec, self.cfg)
         model, self.ids = mjx_scene.compile_scene(self.cfg, spec, self.n_slots)
-        self.mx = mjx.put_model(model)
-        self.d0 = mjx.make_data(self.mx)
+        # MJX's JAX backend on every device (its GPU default could become warp, which the
+        # rays, contacts and vmapped model fields here are not written for).
+        self.mx = mjx.put_model(model, impl="jax")
+        self.d0 = mjx.make_data(self.mx, impl="jax")
         c, s = np.cos(lidar.beam_angles(cfg.n_beams)), np.sin(lidar.beam_angles(cfg.n_beams))
         self._beam_dirs = jnp.asarray(np.stack([c, s, np.zeros_like(c)], -1), jnp.float32)
         self._groups = tuple(int(g == mjx_scene.WALL_GROUP) for g in range(6))
