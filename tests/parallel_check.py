@@ -6,7 +6,8 @@ import json
 import os
 import sys
 
-os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+if __name__ == "__main__":  # imported by the test for OVERRIDES alone: leave its env alone
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -21,7 +22,7 @@ from ctsac_jax.trainer import Trainer  # noqa: E402
 OVERRIDES = ["train.num_envs=8", "agent.batch_size=32", "train.chunk_rounds=50",
              "train.learning_starts=408", "env.goal_radius=1.6", "env.max_steps=20,20,20,20,20,20",
              "curriculum.beta=0.05", "curriculum.window=4", "curriculum.min_episodes=2",
-             "agent.network=mlp", "agent.critic_network=mlp", *sys.argv[1:]]
+             "agent.network=mlp", "agent.critic_network=mlp"]
 
 
 def maxdiff(a, b):
@@ -31,7 +32,7 @@ def maxdiff(a, b):
 
 
 def main():
-    cfg = C.validate(C.apply_overrides(C.load("smoke"), OVERRIDES))
+    cfg = C.validate(C.apply_overrides(C.load("smoke"), OVERRIDES + sys.argv[1:]))
     out = dict(devices=jax.device_count())
     plain = Trainer(cfg)
     mesh = parallel.make_mesh(4)

@@ -63,25 +63,27 @@ def test_first_updates_match_one_device_within_float_tolerance(found):
 def test_cli_trains_on_4_devices_and_resumes_on_1(tmp_path):
     """The command line splits over every device by default; its checkpoint resumes on another
     device count."""
-    smoke = ["--config", "smoke", f"train.run_dir={tmp_path}", "train.num_envs=8",
-             "agent.batch_size=32", "agent.network=mlp", "agent.critic_network=mlp",
-             "train.total_env_steps=160", "train.chunk_rounds=10", "train.checkpoint_every=1"]
+    # parallel_check's settings: the same programs, compiled once (XLA's cache, conftest.py)
+    from parallel_check import OVERRIDES
+
+    smoke = ["--config", "smoke", f"train.run_dir={tmp_path}", *OVERRIDES,
+             "train.total_env_steps=800", "train.checkpoint_every=1"]
     r = four_devices("-m", "ctsac_jax.train", *smoke)
     assert "data parallel: 2 robots and batch 8 on each of 4 devices" in r.stdout
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     recs = [json.loads(x) for x in open(run / "metrics.jsonl")]
-    assert recs[-1]["env_steps"] == 160
+    assert recs[-1]["env_steps"] == 800
     # One device: train.devices=1 (a bare 4-device count would not be visible there).
     env = dict(os.environ, PYTHONPATH=ROOT)
     env.pop("XLA_FLAGS", None)
     r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--resume", str(run),
-                        "train.devices=1", "train.total_env_steps=320"], capture_output=True,
+                        "train.devices=1", "train.total_env_steps=1200"], capture_output=True,
                        text=True, cwd=ROOT, env=env, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "resumed from checkpoint 2 at 160 env steps" in r.stdout
+    assert "resumed from checkpoint 2 at 800 env steps" in r.stdout
     assert "data parallel" not in r.stdout
     recs = [json.loads(x) for x in open(run / "metrics.jsonl")]
-    assert recs[-1]["env_steps"] == 320
+    assert recs[-1]["env_steps"] == 1200
 
 
 def test_uneven_split_is_one_clear_line():
