@@ -30,6 +30,21 @@ class NonFiniteLoss(RuntimeError):
     pass
 
 
+def truncate_metrics(path: str, chunks: int):
+    """Keeps the first `chunks` records of metrics.jsonl: a run killed after the checkpoint it
+    resumes from logged chunks that the resumed run logs again. Replaced whole, so a kill
+    here loses nothing."""
+    if not os.path.isfile(path):
+        return
+    with open(path) as f:
+        lines = [x for x in f.readlines() if x.endswith("\n")]
+    if len(lines) == chunks:
+        return
+    with open(path + ".tmp", "w") as f:
+        f.writelines(lines[:chunks])
+    os.replace(path + ".tmp", path)
+
+
 def _terminate_as_interrupt(signum, frame):
     """SIGTERM (a scheduler's preemption, `kill`) ends the run as Ctrl-C does: the loop stops
     after the chunk in flight, the last state is checkpointed and the summary written."""
@@ -71,7 +86,12 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     progress = dict(chunks=0, elapsed_s=0.0, stage_times=[], refresh=0)
     if resume:
-        ts, progress, step = ckpt.restore(ts)
+        try:
+            ts, progress, step = ckpt.restore(ts)
+        except FileNotFoundError as e:
+            ckpt.close()
+            raise SystemExit(f"error: --resume {run_dir}: {e}") from None
+        truncate_metrics(os.path.join(run_dir, "metrics.jsonl"), progress["chunks"])
         if progress.get("refresh", 0):
             trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
         say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")

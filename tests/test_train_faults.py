@@ -1,0 +1,180 @@
+"""Faults during training: a run killed with SIGKILL (also in the middle of a checkpoint write)
+resumes to the very state and metrics of an uninterrupted run."""
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from ctsac_jax import config as C
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytestmark = pytest.mark.fault
+
+CHUNK = 16 * 5  # env steps of one smoke chunk: 16 robots, 5 rounds of one iteration
+TOTAL = 6  # chunks of the uninterrupted run
+# Every chunk checkpointed: the kills land on chunks, on checkpoint writes and between them.
+COMMON = ["train.checkpoint_every=1"]
+
+
+def _cfg(tmp, *overrides):
+    return C.validate(C.apply_overrides(C.load("smoke"), [f"train.run_dir={tmp}", *overrides]))
+
+
+def _records(run_dir):
+    """metrics.jsonl without the wall-clock times, which no two runs share."""
+    recs = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    for r in recs:
+        r.pop("time_s")
+    return recs
+
+
+def _uninterrupted(cfg, chunks):
+    """The trainer's own loop, no command line: each chunk's metrics record as train.run
+    writes it (less the wall-clock time) and the final state."""
+    from ctsac_jax.runlog import chunk_record
+    from ctsac_jax.trainer import Trainer
+
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
+    chunk = tr.jit_chunk()
+    recs = []
+    for _ in range(chunks):
+        ts, st = chunk(ts, tr.bank)
+        recs.append(chunk_record(jax.device_get(st), int(ts.env_steps), int(ts.updates), 0.0,
+                                 tr.loss_keys))
+        recs[-1].pop("time_s")
+    return recs, jax.device_get(ts)
+
+
+def _restore(run_dir, like):
+    from ctsac_jax.checkpoint import Checkpointer
+
+    ck = Checkpointer(run_dir)
+    try:
+        state, progress, step = ck.restore(like)
+    finally:
+        ck.close()
+    return jax.device_get(state), progress, step
+
+
+def _complete_steps(ckpt_dir):
+    return sorted(int(n) for n in os.listdir(ckpt_dir) if n.isdigit())
+
+
+def _tmp_steps(ckpt_dir):
+    return [n for n in os.listdir(ckpt_dir) if ".orbax-checkpoint-tmp" in n]
+
+
+def _start(args):
+    return subprocess.Popen([sys.executable, "-m", "ctsac_jax.train", "--quiet", *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait(p, cond, what, timeout=300, poll=0.002):
+    t = time.time() + timeout
+    while time.time() < t:
+        if cond():
+            return
+        if p.poll() is not None:
+            raise AssertionError(f"training exited ({p.returncode}) before {what}: "
+                                 f"{p.stderr.read()[-2000:]}")
+        time.sleep(poll)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _kill(p):
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    p.stderr.close()
+
+
+def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
+    """SIGKILL at a random moment, resume, SIGKILL again while a checkpoint is being written,
+    resume to the end: the metrics of every chunk and the final training state (networks,
+    optimisers, replay, curriculum, keys) equal an uninterrupted run's, bit for bit; the
+    half-written checkpoint is never picked up and metrics.jsonl holds each chunk once."""
+    seed = int(os.environ.get("CTSAC_KILL_SEED", random.SystemRandom().randrange(2 ** 32)))
+    rng = random.Random(seed)
+    note = f"(CTSAC_KILL_SEED={seed} repeats these kill times)"
+    p = _start(["--config", "smoke", f"train.run_dir={tmp_path}", *COMMON,
+                "train.total_env_steps=100000000"])
+    try:
+        found = lambda: [os.path.join(tmp_path, d) for d in os.listdir(tmp_path)]  # noqa: E731
+        _wait(p, lambda: found() and os.path.isdir(os.path.join(found()[0], "checkpoints", "1")),
+              "the first checkpoint")
+        run_dir = found()[0]
+        ckpt = os.path.join(run_dir, "checkpoints")
+        # Anywhere in the next chunks and checkpoint writes (about a second each), before the
+        # write of checkpoint 4 at the latest, so that the resumed run has chunks to go.
+        t_kill = time.time() + rng.uniform(0.0, 1.5)
+        _wait(p, lambda: time.time() >= t_kill or any(
+            int(n.split(".")[0]) >= 4 for n in os.listdir(ckpt)), "the kill")
+    finally:
+        _kill(p)
+    first = _complete_steps(ckpt)
+    assert first and max(first) <= 3, (first, note)
+
+    left = set(_tmp_steps(ckpt))  # a write the first kill cut short
+    p = _start(["--resume", run_dir, "train.total_env_steps=100000000"])
+    try:
+        # Into the write of a checkpoint one or two chunks after the one resumed from.
+        target = max(first) + rng.choice([1, 2])
+        writing = lambda: [n for n in _tmp_steps(ckpt)  # noqa: E731
+                           if n.startswith(f"{target}.") and n not in left]
+        _wait(p, writing, f"the write of checkpoint {target}")
+    finally:
+        _kill(p)
+    assert writing(), f"the kill landed after checkpoint {target} was complete {note}"
+    from ctsac_jax.checkpoint import Checkpointer
+
+    ck = Checkpointer(run_dir)
+    assert ck.latest() == target - 1, note  # what the resume starts from
+    ck.close()
+    assert len(open(os.path.join(run_dir, "metrics.jsonl")).readlines()) >= target, \
+        f"chunk {target} was logged before its checkpoint: the resume must drop it"
+
+    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", run_dir,
+                        f"train.total_env_steps={TOTAL * CHUNK}"], capture_output=True,
+                       text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    recs, a = _uninterrupted(_cfg(tmp_path, *COMMON), TOTAL)
+    assert _records(run_dir) == recs, note
+    b, progress, step = _restore(run_dir, a)
+    assert step == progress["chunks"] == TOTAL
+    la, lb = jax.tree_util.tree_leaves_with_path(a), jax.tree_util.tree_leaves_with_path(b)
+    assert [k for k, _ in la] == [k for k, _ in lb]
+    for (k, x), (_, y) in zip(la, lb):
+        np.testing.assert_array_equal(x, y, err_msg=f"{jax.tree_util.keystr(k)} {note}")
+
+
+def test_restore_skips_a_step_without_its_progress(tmp_path):
+    """A step with a training state but no progress (as the old layout left one when killed
+    between the state and its progress_{step}.json) is passed over for the previous one; the
+    old layout's progress file is still read."""
+    import orbax.checkpoint as ocp
+
+    from ctsac_jax.checkpoint import Checkpointer
+
+    state = {"w": np.arange(3.0, dtype=np.float32)}
+    ck = Checkpointer(str(tmp_path))
+    ck.save(1, state, {"chunks": 1})
+    ck.mngr.save(2, args=ocp.args.Composite(state=ocp.args.StandardSave(
+        {"w": np.full(3, 2.0, np.float32)})))
+    ck.mngr.wait_until_finished()
+    assert ck.latest() == 2
+    got, progress, step = ck.restore(state)
+    assert (step, progress) == (1, {"chunks": 1})
+    np.testing.assert_array_equal(got["w"], state["w"])
+    with open(os.path.join(ck.dir, "progress_2.json"), "w") as f:
+        json.dump({"chunks": 2}, f)
+    got, progress, step = ck.restore(state)
+    assert (step, progress) == (2, {"chunks": 2}) and float(got["w"][0]) == 2.0
+    ck.close()
