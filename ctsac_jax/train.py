@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import sys
@@ -26,8 +25,33 @@ from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
 
 
-class NonFiniteLoss(RuntimeError):
+class NonFinite(RuntimeError):
     pass
+
+
+def first_non_finite(st: dict, loss_keys, steps_per_iteration: int):
+    """(what, env step) of the first non-finite quantity of a chunk's statistics, or None.
+    A NaN spreads within the chunk (a NaN loss makes NaN parameters, then NaN actions and
+    observations), so the quantity named is the one that went non-finite first; at the same
+    iteration the order is observations, rewards, losses (an update reads that iteration's
+    observations and rewards); parameters that went non-finite with every loss finite last."""
+    from ctsac_jax.trainer import NEVER
+
+    found = []
+    for i, (k, what) in enumerate((("obs", "observations"), ("reward", "rewards"))):
+        at = int(st[f"nonfinite_{k}_at"])
+        if at != NEVER:
+            found.append((at, i, what))
+    at = min(int(st[f"nonfinite_{k}_at"]) for k in loss_keys)
+    if at != NEVER:
+        found.append((at, 2, "loss " + ", ".join(
+            k for k in loss_keys if int(st[f"nonfinite_{k}_at"]) == at)))
+    if found:
+        at, _, what = min(found)
+        return what, at * steps_per_iteration
+    if float(st["nonfinite_params"]) > 0:
+        return "network parameters or optimiser state", None
+    return None
 
 
 def truncate_metrics(path: str, chunks: int):
@@ -125,11 +149,14 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             progress["chunks"] += 1
             elapsed = elapsed0 + time.time() - t_loop
             rec = chunk_record(st, int(ts.env_steps), int(ts.updates), elapsed, trainer.loss_keys)
-            bad = [k for k in trainer.loss_keys if rec[k] is not None and not math.isfinite(rec[k])]
+            bad = first_non_finite(st, trainer.loss_keys, trainer.N)
             if bad:
-                raise NonFiniteLoss(
-                    f"non-finite {', '.join(bad)} at {rec['env_steps']:,} env steps; training "
-                    f"stopped; the last good checkpoint is {ckpt.latest()} in {ckpt.dir}")
+                what, at = bad
+                where = (f"the last good checkpoint is {ckpt.latest()} in {ckpt.dir}"
+                         if ckpt.latest() is not None else "no checkpoint was written")
+                raise NonFinite(
+                    f"non-finite {what} at {at if at is not None else rec['env_steps']:,} env "
+                    f"steps; training stopped, this chunk not saved; {where}")
             log.write(rec, trainer.steps_per_chunk() / dt)
             if rec["stage"] != prev_stage:
                 stage_times.append(dict(stage=rec["stage"], env_steps=rec["env_steps"],
@@ -152,7 +179,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             if r and progress["chunks"] % r == 0:
                 progress["refresh"] += 1
                 trainer.bank = build_bank(bank_key(cfg, progress["refresh"]), cfg.env)
-    except NonFiniteLoss as e:
+    except NonFinite as e:
         log.close()
         ckpt.close()
         raise SystemExit(f"error: {e}")

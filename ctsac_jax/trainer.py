@@ -26,6 +26,8 @@ from envs.nav_env import NavEnv
 from envs.reward import TERMS, weights as reward_weights
 from envs.worlds import WorldBank, build_bank
 
+NEVER = 2 ** 31 - 1  # the first iteration of a quantity that stayed finite
+
 LOSS_KEYS = {"sac": ("loss_v", "loss_q", "loss_pi", "entropy", "q", "v", "alpha"),
              "td3": ("loss_q", "loss_pi", "q")}
 
@@ -101,6 +103,12 @@ class Trainer:
         st.update(level_episodes=f(self.L), level_success=f(self.L))
         st.update({f"r_{k}": f() for k in TERMS})
         st.update({k: f() for k in self.loss_keys})
+        # Non-finite values: how many, and the first iteration (counted as ts.iteration after
+        # the step that made them) each quantity had one, so train.run can name the origin of
+        # a NaN rather than the quantities it spread to later in the chunk.
+        st.update(nonfinite_obs=f(), nonfinite_reward=f())
+        st.update({f"nonfinite_{k}_at": jnp.full((), NEVER, jnp.int32)
+                   for k in ("obs", "reward", *self.loss_keys)})
         return st
 
     # ---- one environment iteration ----------------------------------------------------------
@@ -143,6 +151,11 @@ class Trainer:
         st["steps"] += N
         for k in TERMS:
             st[f"r_{k}"] += m[k].sum()
+        for k, x in (("obs", nxt.obs), ("reward", nxt.reward)):
+            bad = ~jnp.isfinite(x)
+            st[f"nonfinite_{k}"] += bad.sum()
+            st[f"nonfinite_{k}_at"] = jnp.where(bad.any(), jnp.minimum(
+                st[f"nonfinite_{k}_at"], ts.iteration + 1), st[f"nonfinite_{k}_at"])
         ts = ts.replace(env=nxt, replay=replay, cur=cur,
                         hist_obs=roll(ts.hist_obs, nxt.obs), hist_first=roll(ts.hist_first, first),
                         hist_valid=roll(ts.hist_valid, jnp.ones((N,), bool)),
@@ -182,6 +195,8 @@ class Trainer:
         st = dict(st)
         for k, v in losses.items():
             st[k] += v
+            at = f"nonfinite_{k}_at"
+            st[at] = jnp.where(jnp.isfinite(v), st[at], jnp.minimum(st[at], ts.iteration))
         st["n_updates"] += n
         ts = ts.replace(agent=agent_state, updates=ts.updates + n.astype(jnp.int32))
         return (ts, st), None
@@ -198,7 +213,10 @@ class Trainer:
                   n_e=ts.cur.n_e.astype(jnp.float32),
                   alpha_eq8=cur_mod.temperature(ts.cur, ts.agent.hp["alpha0"],
                                                 self.cfg.agent.alpha_decay),
-                  replay_rows=ts.replay.size.astype(jnp.float32))
+                  replay_rows=ts.replay.size.astype(jnp.float32),
+                  # the state a checkpoint would keep: train.run saves none that holds a NaN
+                  nonfinite_params=sum(jnp.sum(~jnp.isfinite(x)) for x in jax.tree.leaves(
+                      ts.agent) if jnp.issubdtype(x.dtype, jnp.inexact)).astype(jnp.float32))
         return ts, st
 
     def steps_per_chunk(self) -> int:

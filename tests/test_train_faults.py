@@ -1,5 +1,7 @@
 """Faults during training: a run killed with SIGKILL (also in the middle of a checkpoint write)
-resumes to the very state and metrics of an uninterrupted run."""
+resumes to the very state and metrics of an uninterrupted run; a NaN in observations, rewards
+or a loss stops training with the first non-finite quantity named and the last good
+checkpoint kept."""
 
 import json
 import os
@@ -153,6 +155,131 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert [k for k, _ in la] == [k for k, _ in lb]
     for (k, x), (_, y) in zip(la, lb):
         np.testing.assert_array_equal(x, y, err_msg=f"{jax.tree_util.keystr(k)} {note}")
+
+
+def _poison_before_chunk(monkeypatch, n, poison, seen):
+    """train.run's compiled chunk, with poison(ts, bank) -> (ts, bank) applied on the host to
+    the input of chunk n: the NaN enters through data, so the program is the one every smoke
+    run compiles (no compile of its own). seen collects (host copy of the input state, the
+    chunk's statistics) of every chunk."""
+    from ctsac_jax.trainer import Trainer
+
+    real = Trainer.jit_chunk
+
+    def jit_chunk(self):
+        jitted = real(self)
+
+        class Lowered:
+            def __init__(self, lowered):
+                self.lowered = lowered
+
+            def compile(self):
+                compiled = self.lowered.compile()
+
+                def call(ts, bank):
+                    before = jax.device_get(ts)
+                    if len(seen) + 1 == n:
+                        ts, bank = poison(ts, bank)
+                    ts, st = compiled(ts, bank)
+                    seen.append((before, jax.device_get(st)))
+                    return ts, st
+
+                return call
+
+        class Jitted:
+            def lower(self, *args):
+                return Lowered(jitted.lower(*args))
+
+        return Jitted()
+
+    monkeypatch.setattr(Trainer, "jit_chunk", jit_chunk)
+
+
+def _obs_buffer_nan(ts, bank):
+    """The delayed-observation buffer of every robot: a NaN from the sensor pipeline."""
+    s = ts.env.pipeline_state
+    return ts.replace(env=ts.env.replace(pipeline_state=s.replace(
+        obs_buf=jax.numpy.full_like(s.obs_buf, np.nan)))), bank
+
+
+def _reward_weight_nan(ts, bank):
+    """The step penalty lambda7: every reward but the terminal ones."""
+    return ts.replace(reward_w=dict(ts.reward_w, lambda7=jax.numpy.float32(np.nan))), bank
+
+
+def _discount_nan(ts, bank):
+    """The discount in the critic target: loss_q first, then everything the update touches."""
+    a = ts.agent
+    return ts.replace(agent=a.replace(hp=dict(a.hp, gamma=jax.numpy.float32(np.nan)))), bank
+
+
+@pytest.mark.parametrize("poison, named, first", [
+    (_obs_buffer_nan, "observations", "obs"),
+    (_reward_weight_nan, "rewards", "reward"),
+    (_discount_nan, "loss loss_q at", "loss"),
+], ids=["observations", "rewards", "loss"])
+def test_nan_stops_training_naming_it_and_keeps_the_last_good_checkpoint(
+        tmp_path, monkeypatch, poison, named, first):
+    """A NaN entering in chunk 3 stops the run after that chunk with one line naming the first
+    non-finite quantity and the env step where it appeared (within the chunk the NaN spreads:
+    a NaN reward is learned into NaN parameters, then actions and observations); chunk 3 is
+    neither logged nor saved; checkpoint 2 is left, restorable, and equal to the state chunk 3
+    started from."""
+    from ctsac_jax.checkpoint import Checkpointer
+    from ctsac_jax.train import run
+
+    seen = []
+    _poison_before_chunk(monkeypatch, 3, poison, seen)
+    cfg = _cfg(tmp_path, *COMMON, "train.total_env_steps=100000")
+    with pytest.raises(SystemExit) as e:
+        run(cfg, quiet=True)
+    msg = str(e.value)
+    assert len(seen) == 3 and len(msg.splitlines()) == 1, msg
+    assert msg.startswith(f"error: non-finite {named}"), msg
+    at = int(msg.split(" at ")[1].split(" env steps")[0].replace(",", ""))
+    assert 2 * CHUNK < at <= 3 * CHUNK, msg
+    (run_dir,) = [os.path.join(tmp_path, d) for d in os.listdir(tmp_path)]
+    assert msg.endswith(f"the last good checkpoint is 2 in {os.path.join(run_dir, 'checkpoints')}")
+    for (_, good) in seen[:2]:
+        assert good["nonfinite_obs"] == good["nonfinite_reward"] == good["nonfinite_params"] == 0
+    bad = seen[2][1]
+    at_ = {k: int(bad[f"nonfinite_{k}_at"]) for k in ("obs", "reward")}
+    at_["loss"] = min(int(bad[f"nonfinite_{k}_at"]) for k in ("loss_v", "loss_q", "loss_pi"))
+    assert at_[first] * 16 == at and all(at_[first] < v for k, v in at_.items() if k != first), at_
+    assert bad["nonfinite_params"] > 0, "the bad chunk's state holds NaN: it must not be saved"
+    assert len(open(os.path.join(run_dir, "metrics.jsonl")).readlines()) == 2
+    assert sorted(os.listdir(os.path.join(run_dir, "checkpoints"))) == ["1", "2"]
+    ck = Checkpointer(run_dir)
+    try:
+        state, progress, step = ck.restore(seen[2][0])
+    finally:
+        ck.close()
+    assert step == progress["chunks"] == 2
+    for x, y in zip(jax.tree.leaves(jax.device_get(state)), jax.tree.leaves(seen[2][0])):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_the_first_non_finite_quantity_is_named_by_time_then_kind():
+    """An update reads the observations and rewards of its iteration, so at one iteration a
+    non-finite observation comes before a reward, a reward before a loss; a loss that went
+    NaN before the observations it spread to is named itself."""
+    from ctsac_jax.train import first_non_finite
+    from ctsac_jax.trainer import LOSS_KEYS, NEVER
+
+    keys = LOSS_KEYS["sac"]
+
+    def st(params=0, **at):
+        d = {f"nonfinite_{k}_at": NEVER for k in ("obs", "reward", *keys)}
+        d.update({f"nonfinite_{k}_at": v for k, v in at.items()}, nonfinite_params=params)
+        return d
+
+    assert first_non_finite(st(), keys, 16) is None
+    assert first_non_finite(st(obs=5, reward=5, loss_q=5), keys, 16) == ("observations", 80)
+    assert first_non_finite(st(reward=5, loss_v=5, loss_q=5), keys, 16) == ("rewards", 80)
+    assert first_non_finite(st(obs=7, reward=7, loss_pi=6, q=6, v=7), keys, 16) == (
+        "loss loss_pi, q", 96)
+    assert first_non_finite(st(params=3), keys, 16) == (
+        "network parameters or optimiser state", None)
 
 
 def test_restore_skips_a_step_without_its_progress(tmp_path):
