@@ -132,15 +132,21 @@ def test_timeout_and_truncation(cfg, bank):
 
 
 def test_goal_reached_gives_lambda1(cfg, bank):
-    env = NavEnv(cfg, bank)
+    """Nothing to collide with (no walls, no discs) and the goal just ahead: the step reaches
+    it, ends the episode and pays exactly lambda1, no shaping terms."""
+    empty = bank.replace(occ=jnp.zeros_like(bank.occ))
+    env = NavEnv(cfg, empty)
     st = env.reset(jax.random.PRNGKey(10))
     s = st.pipeline_state
-    # Put the goal just ahead of the robot.
+    s = s.replace(robot=s.robot.replace(x=jnp.float32(10.0), y=jnp.float32(10.0)),
+                  dyn_on=jnp.zeros_like(s.dyn_on))
     ahead = s.robot.pos + 0.3 * jnp.array([jnp.cos(s.robot.theta), jnp.sin(s.robot.theta)])
     st = st.replace(pipeline_state=s.replace(goal=ahead))
     st = env.step(st, jnp.array([1.0, 0.0]))
-    if float(st.metrics["collision"]) == 0:
-        assert float(st.metrics["success"]) == 1 and float(st.reward) == cfg.lambda1
+    m = st.metrics
+    assert float(m["collision"]) == 0 and float(m["success"]) == 1 and float(st.done) == 1
+    assert float(st.reward) == cfg.lambda1 == float(m["goal"])
+    assert all(float(m[k]) == 0 for k in TERMS if k != "goal")
 
 
 def test_observation_and_action_delay(cfg, bank):

@@ -53,12 +53,68 @@ def test_reward_terms_hand_computed():
     assert math.isclose(t["wander"], -0.2 * 3, rel_tol=1e-6)
     assert math.isclose(t["step"], -0.2, rel_tol=1e-6)
     assert math.isclose(total, sum(t.values()), rel_tol=1e-6)
-    ref = numpy_ref.reward(cfg, False, False, 0.7, 5.0, 0.4,
-                           [(0.0, 0.0)] * 3, (0.1, 0.1))
+    ref = _paper_reward(cfg, False, False, 0.7, 5.0, 0.4, (0.1, 0.1), [(0.0, 0.0)] * 3)
     assert math.isclose(total, ref, rel_tol=1e-5)
     # Far from the goal r2 saturates at 1; far from obstacles r3 = 0; |w| = 0.5 is no turn.
     _, t = _r(cfg, w=0.5, d=25.0, min_l=1.0)
     assert t["turn"] == 0.0 and math.isclose(t["goal_proximity"], -0.2, rel_tol=1e-6) and t["obstacle"] == 0.0
+
+
+def _paper_reward(cfg, goal, collision, w_r, d_t, min_l, pos, stored):
+    """The reward as the paper writes it (eq. 2-7), case by case, for one step; stored are
+    the positions of the episode that r_p counts. One departure, the paper's own text's and
+    the original code's: -lambda4 * r2, not +, so that the term pulls towards the goal."""
+    if goal:  # eq. 2, first case
+        return cfg.lambda1
+    if collision:  # eq. 2, second case
+        return -cfg.lambda2
+    r1 = 1.0 if abs(w_r) > 0.5 else 0.0  # eq. 3
+    r2 = d_t / 10.0 if d_t < 10.0 else 1.0  # eq. 4
+    r3 = 1.0 - min_l if min_l < 1.0 else 0.0  # eq. 5
+    # eq. 6-7 in float32, as the environment stores positions: at exactly delta the two agree
+    # on which side of the strict < a distance falls.
+    f = np.float32
+    r_p = 0
+    for x_i, y_i in stored:
+        d_m = abs(f(pos[0]) - f(x_i)) + abs(f(pos[1]) - f(y_i))  # eq. 6
+        r_p += 1 if d_m < f(cfg.wander_delta) else 0  # eq. 7
+    return -cfg.lambda3 * r1 - cfg.lambda4 * r2 - cfg.lambda5 * r3 - cfg.lambda6 * r_p - cfg.lambda7
+
+
+def test_reward_equals_the_papers_equations():
+    """envs.reward (the terms, and r_p counted from the stored positions by wander_count)
+    against eq. 2-7 written out above, on random steps and on every threshold: |w| = 0.5,
+    d = 10 m, min l = 1 m, a stored position at exactly delta; goal and collision together
+    pay lambda1 (eq. 2 lists the goal first)."""
+    import jax
+
+    cfg = EnvConfig()
+    assert cfg.turn_threshold == 0.5  # the paper's 0.5 rad/s, which the reference writes out
+    rng = np.random.default_rng(0)
+    n, W = 600, 12
+    goal, coll = rng.random(n) < 0.1, rng.random(n) < 0.1
+    w = np.where(rng.random(n) < 0.2, rng.choice([-0.5, 0.5], n), rng.uniform(-1, 1, n))
+    d = np.where(rng.random(n) < 0.2, 10.0, rng.uniform(0, 20, n))
+    min_l = np.where(rng.random(n) < 0.2, 1.0, rng.uniform(0, 3, n))
+    pos = rng.uniform(0, 2, (n, 2))
+    # Stored positions near the robot, some within delta; robots at the origin have two at
+    # exactly delta (not counted: eq. 7's < is strict) and one just inside.
+    hist = pos[:, None] + rng.uniform(-0.6, 0.6, (n, W, 2))
+    hist, pos, w, d, min_l = (np.asarray(a, np.float32) for a in (hist, pos, w, d, min_l))
+    pos[:60] = 0.0
+    hist[:60, :3] = [[0.4, 0.0], [0.2, 0.2], [np.nextafter(np.float32(0.4), 0), 0.0]]
+    n_stored = np.where(np.arange(n) < 60, W, rng.integers(0, W + 1, n))
+
+    def ours(g, c, w_, d_, m, p, h, k):
+        r_p = reward.wander_count(p, h, jnp.zeros(W, jnp.int32), k, 0, cfg.wander_delta, 0)
+        return reward.reward(cfg, g, c, w_, d_, m, r_p)[0]
+
+    got = np.asarray(jax.jit(jax.vmap(ours))(goal, coll, w, d, min_l, pos, hist, n_stored))
+    ref = [_paper_reward(cfg, goal[i], coll[i], float(w[i]), float(d[i]), float(min_l[i]),
+                         pos[i].astype(float), hist[i, :n_stored[i]].astype(float))
+           for i in range(n)]
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+    assert len({round(r, 3) for r in ref}) > 100, "the draws reach many distinct rewards"
 
 
 def test_reward_pulls_towards_goal():
