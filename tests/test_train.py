@@ -91,6 +91,44 @@ def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
         run(cfg, quiet=True)
 
 
+def test_trainer_updates_with_the_eq8_temperature_of_the_stage(tmp_path):
+    """The temperature the SAC update uses (its reported alpha) is eq. 8's
+    alpha0 / (1 + tau n_e) for the episodes n_e completed in the current stage, falls as they
+    end, and is alpha0 again after the stage changes (n_e reset). One round a chunk, so a
+    chunk's single update is computed from the chunk's final curriculum state. The stage change
+    is made by the trainer's curriculum from outcomes marked successful on the host: untrained
+    robots on level 1 rarely reach a goal."""
+    from ctsac_jax.trainer import Trainer
+
+    alpha0, decay = 0.5, 0.5
+    cfg = smoke(tmp_path, "agent.network=mlp", "agent.temperature=eq8", f"agent.alpha0={alpha0}",
+                f"agent.alpha_decay={decay}", "train.chunk_rounds=1", "train.learning_starts=16",
+                "curriculum.window=1", "curriculum.min_episodes=1")
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
+    chunk = tr.jit_chunk()
+    f = np.float32
+    seen = []
+    for _ in range(400):
+        if seen and seen[-1]["n_e"] >= 1 and seen[-1]["stage"] == 1:
+            ts = ts.replace(cur=ts.cur.replace(ring_success=jax.numpy.ones_like(
+                ts.cur.ring_success)))
+        ts, st = chunk(ts, tr.bank)
+        st = jax.device_get(st)
+        if st["n_updates"]:
+            assert st["n_updates"] == 1
+            eq8 = f(alpha0) / (f(1) + f(decay) * f(st["n_e"]))
+            np.testing.assert_allclose(st["alpha"], eq8, rtol=1e-6)
+            np.testing.assert_allclose(st["alpha_eq8"], eq8, rtol=1e-6)
+            seen.append(st)
+            if st["stage"] == 2:
+                break
+    assert seen and seen[-1]["stage"] == 2, "the stage never changed"
+    before = [s["alpha"] for s in seen if s["stage"] == 1]
+    assert before[0] == alpha0 and min(before) < alpha0, "alpha falls as episodes end"
+    assert seen[-1]["alpha"] == alpha0 and seen[-1]["n_e"] == 0, "n_e and alpha restart"
+
+
 def test_run_writes_its_outputs_and_resumes(tmp_path):
     from ctsac_jax.train import run
 
