@@ -143,6 +143,7 @@ def test_the_defaults_and_boundaries_validate():
         C.validate(C.apply_overrides(BASE, ok))
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("sec, name, typ", list(fields()), ids=ALL)
 def test_every_bad_value_of_every_field_is_named(sec, name, typ, no_compiles):
     field = f"{sec}.{name}"
@@ -154,6 +155,7 @@ def test_every_bad_value_of_every_field_is_named(sec, name, typ, no_compiles):
     assert not no_compiles
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("sec, name, typ", list(fields()), ids=ALL)
 def test_every_misspelt_field_is_named(sec, name, typ):
     for lhs in (f"{sec}.{name}s", f"{sec}.{name.upper()}", f"{sec}.{name[:-1]}"):
@@ -163,6 +165,7 @@ def test_every_misspelt_field_is_named(sec, name, typ):
         assert "no such field" in msg
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("override, named", [
     ("robot.speed=1", "robot.speed=1"), ("embed=3", "embed=3"), ("agent.embed", "agent.embed"),
     (".embed=3", ".embed=3"), ("agent.=3", "agent."), ("Agent.embed=3", "Agent.embed=3"),
@@ -177,6 +180,7 @@ SMALL_REPLAY = ["train.num_envs=4", "train.replay_capacity=400", "agent.history=
                 "train.learning_starts=0"]
 
 
+@pytest.mark.fault
 def test_a_batch_larger_than_the_replay_buffer():
     """4 robots x 100 rows hold 4 x (100 - T) = 384 windows of T = 4 steps."""
     C.validate(C.apply_overrides(BASE, SMALL_REPLAY + ["agent.batch_size=384"]))
@@ -184,6 +188,7 @@ def test_a_batch_larger_than_the_replay_buffer():
     assert "384 windows" in msg and "train.replay_capacity" in msg
 
 
+@pytest.mark.fault
 def test_learning_that_would_never_start():
     C.validate(C.apply_overrides(BASE, SMALL_REPLAY + ["agent.batch_size=8",
                                                        "train.learning_starts=400"]))
@@ -192,6 +197,7 @@ def test_learning_that_would_never_start():
     assert "400 transitions" in msg
 
 
+@pytest.mark.fault
 def test_a_history_longer_than_the_shortest_episode():
     short = "env.max_steps=20,450,500,600,700,900"
     C.validate(C.apply_overrides(BASE, [short, "agent.history=20"]))
@@ -209,6 +215,7 @@ class FakeDevice:
         return None if self.gib is None else {"bytes_limit": self.gib * 2 ** 30}
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("gib", [None, 16])
 def test_more_robots_than_device_memory(monkeypatch, gib):
     """Replay bytes = capacity x (obs 36 + 2 + 4) x 4: 80% of a reported memory, else 64 GiB."""
@@ -222,6 +229,7 @@ def test_more_robots_than_device_memory(monkeypatch, gib):
     assert ("64 GiB" if gib is None else "80% of the 16.0 GiB of the Fake GPU") in msg, msg
 
 
+@pytest.mark.fault
 def test_a_world_bank_larger_than_memory(monkeypatch):
     monkeypatch.setattr(jax, "devices", lambda *a: [FakeDevice(None)])
     msg = check(["env.worlds_per_level=100000"], "env.worlds_per_level")
@@ -229,6 +237,7 @@ def test_a_world_bank_larger_than_memory(monkeypatch):
 
 
 # ---- the override parser (ctsac_jax.config._coerce): ints in e-notation must be whole numbers
+@pytest.mark.fault
 @pytest.mark.parametrize("override", ["agent.embed=1e400", "agent.history=2.5e0"])
 def test_int_fields_in_e_notation(override):
     check([override], override.split("=")[0])

@@ -86,6 +86,7 @@ class Payload:
         return (open, (self.marker, "w"))
 
 
+@pytest.mark.fault
 def test_a_pickled_object_is_refused_and_not_run(policy_file, tmp_path):
     marker = str(tmp_path / "PAYLOAD_RAN")
     blob = torch.load(policy_file, weights_only=True)
@@ -99,6 +100,7 @@ def test_a_pickled_object_is_refused_and_not_run(policy_file, tmp_path):
     assert not os.path.exists(marker), "the pickled payload ran"
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("keep", ["nothing", "100 bytes", "half", "all but 1 byte"])
 def test_a_truncated_file_is_refused(policy_file, tmp_path, keep):
     data = open(policy_file, "rb").read()
@@ -111,6 +113,7 @@ def test_a_truncated_file_is_refused(policy_file, tmp_path, keep):
     assert "truncated, damaged or not a torch file" in msg and str(p) in msg, msg
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("member", ["data.pkl", "data/0", "data/3"])
 def test_a_changed_byte_is_refused(policy_file, tmp_path, member):
     """One byte flipped in place inside the pickle or a tensor's data: its CRC fails."""
@@ -131,6 +134,7 @@ def test_a_changed_byte_is_refused(policy_file, tmp_path, member):
     assert "fails its CRC check" in msg and member in msg, msg
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("edit", ["weight", "config", "no_digest", "old_version"])
 def test_an_edited_file_is_refused(policy_file, tmp_path, edit):
     """Contents changed and saved again through torch.save (valid archive, valid shapes)."""
@@ -220,6 +224,7 @@ def test_the_run_itself_loads_quietly(small_run, capfd, caplog):
     assert not warned and "WARNING" not in out + err, (warned, err)
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("agent, match, sizes", [
     (dict(embed=64), "actor parameter dec0/cross/kv/bias has shape (2, 4, 8); the run's config "
                      "needs (2, 4, 16)", "agent.embed=64, heads=4"),
@@ -241,6 +246,7 @@ def test_a_checkpoint_of_another_size_is_refused(small_run, tmp_path, agent, mat
     assert path in msg
 
 
+@pytest.mark.fault
 def test_the_size_check_does_not_rely_on_orbax_metadata(small_run, tmp_path, monkeypatch):
     """Where the stored metadata cannot be read, the restored shapes are checked instead
     (orbax restores the stored shapes, whatever the target says)."""
@@ -250,6 +256,7 @@ def test_the_size_check_does_not_rely_on_orbax_metadata(small_run, tmp_path, mon
     assert "has shape (2, 4, 8); the run's config needs (2, 4, 16)" in one_line(e)
 
 
+@pytest.mark.fault
 def test_export_reports_the_size_mismatch_in_one_line(small_run, tmp_path, capsys):
     path = with_config(small_run, tmp_path, embed=64)
     assert ex.main([path, "--out", str(tmp_path / "p.pt")]) == 2

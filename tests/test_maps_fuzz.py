@@ -71,6 +71,7 @@ def pgm_files(draw):
     return head + body
 
 
+@pytest.mark.fault
 @FUZZ
 @given(data=st.one_of(pgm_files(), st.binary(max_size=64)))
 @example(data=b"")  # an empty file
@@ -111,6 +112,7 @@ def yaml_metas(draw):
     return meta
 
 
+@pytest.mark.fault
 @FUZZ
 @given(meta=yaml_metas())
 @example(meta=dict(GOOD, resolution=0))
@@ -130,6 +132,7 @@ def test_fuzzed_yaml_fields(meta):
         assert occ.shape == (30, 30) and all(math.isfinite(o) for o in origin)
 
 
+@pytest.mark.fault
 @FUZZ
 @given(text=st.one_of(st.text(max_size=80), st.binary(max_size=80)))
 @example(text=b"\xff\xfe\x00garbage\x80")  # not UTF-8
@@ -144,6 +147,7 @@ def test_fuzzed_yaml_text(text):
 
 
 # ---- tiny maps and random occupancy: no crash inside the world generator -----------------------
+@pytest.mark.fault
 @FUZZ
 @given(free=st.lists(st.lists(st.booleans(), min_size=1, max_size=10), min_size=1, max_size=10))
 @example(free=[[True] * 10] * 10)  # 5 m x 5 m of free space, 100 cells
@@ -183,6 +187,7 @@ def split_room(wall, door):
     return img
 
 
+@pytest.mark.fault
 @FUZZ
 @given(wall=st.integers(3, 76), door=st.booleans(),
        start=st.tuples(inside, inside, st.floats(-3.2, 3.2)), goal=st.tuples(inside, inside))
@@ -215,6 +220,7 @@ def test_fuzzed_start_and_goal(wall, door, start, goal):
     assert float(res.bank.heading[0]) == pytest.approx(start[2], abs=1e-6)
 
 
+@pytest.mark.fault
 @FUZZ
 @given(start=st.one_of(malformed, st.tuples(inside, inside)),
        goal=st.one_of(malformed, st.tuples(inside, inside), st.none()))
@@ -236,6 +242,7 @@ def test_fuzzed_malformed_start_or_goal(start, goal):
 
 
 # ---- the listed cases, each with its message -----------------------------------------------------
+@pytest.mark.fault
 @pytest.mark.parametrize("case, match", [
     (dict(yaml_text=""), "expected a mapping"),
     (dict(yaml_text="image: m.pgm\n" * 10000), "is not a map_server YAML"),

@@ -32,6 +32,7 @@ def test_configs_load_and_validate():
     assert (p.agent.embed, p.agent.lr, p.agent.gamma, p.agent.batch_size) == (1024, 5e-4, 0.98, 256)
 
 
+@pytest.mark.fault
 def test_bad_fields_are_named_before_anything_compiles():
     cfg = C.load("smoke")
     with pytest.raises(ConfigError, match="agent.heads"):
@@ -46,6 +47,7 @@ def test_bad_fields_are_named_before_anything_compiles():
         C.load("no_such_config")
 
 
+@pytest.mark.fault
 def test_cli_reports_a_bad_field_in_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--config", "smoke",
                         "agent.dropout=2"], capture_output=True, text=True, cwd=ROOT)
@@ -82,6 +84,7 @@ def test_checkpoint_resume_is_exact(tmp_path):
     del like
 
 
+@pytest.mark.fault
 def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
     from ctsac_jax.train import run
 
@@ -182,6 +185,7 @@ def test_learning_raises_success_on_an_easy_level(tmp_path):
     assert mean >= 0.5 and mean >= before + 0.25, (before, after)
 
 
+@pytest.mark.fault
 def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
     """Preemption: SIGTERM during training writes a checkpoint of the last chunk and a summary,
     exits with status 0 within seconds, and the run resumes from that checkpoint."""

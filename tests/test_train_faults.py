@@ -98,6 +98,7 @@ def _kill(p):
     p.stderr.close()
 
 
+@pytest.mark.slow  # three starts of the trainer (about 30 s each on 2 cores)
 def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
     """SIGKILL at a random moment, resume, SIGKILL again while a checkpoint is being written,
     resume to the end: the metrics of every chunk and the final training state (networks,
@@ -124,13 +125,15 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
     first = _complete_steps(ckpt)
     assert first and max(first) <= 3, (first, note)
 
-    left = set(_tmp_steps(ckpt))  # a write the first kill cut short
+    # Into the write of a checkpoint one or two chunks after the one resumed from, and not one
+    # whose write the first kill cut short: orbax names the temporary folder after the step,
+    # so a new write there would look like the old one.
+    target = max(first) + rng.choice([1, 2])
+    while any(n.startswith(f"{target}.") for n in _tmp_steps(ckpt)):
+        target += 1
     p = _start(["--resume", run_dir, "train.total_env_steps=100000000"])
     try:
-        # Into the write of a checkpoint one or two chunks after the one resumed from.
-        target = max(first) + rng.choice([1, 2])
-        writing = lambda: [n for n in _tmp_steps(ckpt)  # noqa: E731
-                           if n.startswith(f"{target}.") and n not in left]
+        writing = lambda: [n for n in _tmp_steps(ckpt) if n.startswith(f"{target}.")]  # noqa
         _wait(p, writing, f"the write of checkpoint {target}")
     finally:
         _kill(p)
@@ -143,10 +146,11 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert len(open(os.path.join(run_dir, "metrics.jsonl")).readlines()) >= target, \
         f"chunk {target} was logged before its checkpoint: the resume must drop it"
 
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", run_dir,
-                        f"train.total_env_steps={TOTAL * CHUNK}"], capture_output=True,
-                       text=True, cwd=ROOT, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
+    # The last resume in this process, through the command's main: the one above was a fresh
+    # process, and the uninterrupted run below reuses the world generators compiled here.
+    from ctsac_jax.train import main
+
+    assert main(["--quiet", "--resume", run_dir, f"train.total_env_steps={TOTAL * CHUNK}"]) == 0
     recs, a = _uninterrupted(_cfg(tmp_path, *COMMON), TOTAL)
     assert _records(run_dir) == recs, note
     b, progress, step = _restore(run_dir, a)
