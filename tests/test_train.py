@@ -143,9 +143,11 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert os.listdir(os.path.join(d, "tb"))
     recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", d,
-                        "train.total_env_steps=3200"], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-2000:]
+    # The command's main in this process: a fresh process resumes in the SIGTERM and SIGKILL
+    # tests, and a second start of the trainer here would cost half a minute.
+    from ctsac_jax.train import main
+
+    assert main(["--quiet", "--resume", d, "train.total_env_steps=3200"]) == 0
     recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
 
@@ -225,8 +227,7 @@ def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
     ck.close()
     n = len(open(metrics).read().splitlines())
     assert step == n, "the checkpoint is the last chunk's"
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", run,
-                        f"train.total_env_steps={s['env_steps'] + 1}"],
-                       capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-2000:]
+    from ctsac_jax.train import main  # a fresh process resumes in the SIGKILL test
+
+    assert main(["--quiet", "--resume", run, f"train.total_env_steps={s['env_steps'] + 1}"]) == 0
     assert json.load(open(os.path.join(run, "summary.json")))["env_steps"] > s["env_steps"]

@@ -119,7 +119,8 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
         # write of checkpoint 4 at the latest, so that the resumed run has chunks to go.
         t_kill = time.time() + rng.uniform(0.0, 1.5)
         _wait(p, lambda: time.time() >= t_kill or any(
-            int(n.split(".")[0]) >= 4 for n in os.listdir(ckpt)), "the kill")
+            n.split(".")[0].isdigit() and int(n.split(".")[0]) >= 4 for n in os.listdir(ckpt)),
+              "the kill")
     finally:
         _kill(p)
     first = _complete_steps(ckpt)
