@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import sys
@@ -26,8 +25,48 @@ from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
 
 
-class NonFiniteLoss(RuntimeError):
+class NonFinite(RuntimeError):
     pass
+
+
+def first_non_finite(st: dict, loss_keys, steps_per_iteration: int):
+    """(what, env step) of the first non-finite quantity of a chunk's statistics, or None.
+    A NaN spreads within the chunk (a NaN loss makes NaN parameters, then NaN actions and
+    observations), so the quantity named is the one that went non-finite first; at the same
+    iteration the order is observations, rewards, losses (an update reads that iteration's
+    observations and rewards); parameters that went non-finite with every loss finite last."""
+    from ctsac_jax.trainer import NEVER
+
+    found = []
+    for i, (k, what) in enumerate((("obs", "observations"), ("reward", "rewards"))):
+        at = int(st[f"nonfinite_{k}_at"])
+        if at != NEVER:
+            found.append((at, i, what))
+    at = min(int(st[f"nonfinite_{k}_at"]) for k in loss_keys)
+    if at != NEVER:
+        found.append((at, 2, "loss " + ", ".join(
+            k for k in loss_keys if int(st[f"nonfinite_{k}_at"]) == at)))
+    if found:
+        at, _, what = min(found)
+        return what, at * steps_per_iteration
+    if float(st["nonfinite_params"]) > 0:
+        return "network parameters or optimiser state", None
+    return None
+
+
+def truncate_metrics(path: str, chunks: int):
+    """Keeps the first `chunks` records of metrics.jsonl: a run killed after the checkpoint it
+    resumes from logged chunks that the resumed run logs again. Replaced whole, so a kill
+    here loses nothing."""
+    if not os.path.isfile(path):
+        return
+    with open(path) as f:
+        lines = [x for x in f.readlines() if x.endswith("\n")]
+    if len(lines) == chunks:
+        return
+    with open(path + ".tmp", "w") as f:
+        f.writelines(lines[:chunks])
+    os.replace(path + ".tmp", path)
 
 
 def _terminate_as_interrupt(signum, frame):
@@ -92,7 +131,12 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     progress = dict(chunks=0, elapsed_s=0.0, stage_times=[], refresh=0)
     if resume:
-        ts, progress, step = ckpt.restore(ts)
+        try:
+            ts, progress, step = ckpt.restore(ts)
+        except FileNotFoundError as e:
+            ckpt.close()
+            raise SystemExit(f"error: --resume {run_dir}: {e}") from None
+        truncate_metrics(os.path.join(log_dir, "metrics.jsonl"), progress["chunks"])
         if progress.get("refresh", 0):
             trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]), cfg.env))
         say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")
@@ -126,11 +170,14 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             progress["chunks"] += 1
             elapsed = elapsed0 + time.time() - t_loop
             rec = chunk_record(st, int(ts.env_steps), int(ts.updates), elapsed, trainer.loss_keys)
-            bad = [k for k in trainer.loss_keys if rec[k] is not None and not math.isfinite(rec[k])]
+            bad = first_non_finite(st, trainer.loss_keys, trainer.N)
             if bad:
-                raise NonFiniteLoss(
-                    f"non-finite {', '.join(bad)} at {rec['env_steps']:,} env steps; training "
-                    f"stopped; the last good checkpoint is {ckpt.latest()} in {ckpt.dir}")
+                what, at = bad
+                where = (f"the last good checkpoint is {ckpt.latest()} in {ckpt.dir}"
+                         if ckpt.latest() is not None else "no checkpoint was written")
+                raise NonFinite(
+                    f"non-finite {what} at {at if at is not None else rec['env_steps']:,} env "
+                    f"steps; training stopped, this chunk not saved; {where}")
             log.write(rec, trainer.steps_per_chunk() / dt)
             if rec["stage"] != prev_stage:
                 stage_times.append(dict(stage=rec["stage"], env_steps=rec["env_steps"],
@@ -154,7 +201,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                 progress["refresh"] += 1
                 trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]),
                                                         cfg.env))
-    except NonFiniteLoss as e:
+    except NonFinite as e:
         log.close()
         ckpt.close()
         raise SystemExit(f"error: {e}")

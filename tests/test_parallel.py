@@ -99,9 +99,9 @@ def test_uneven_split_is_one_clear_line():
 
 
 @pytest.mark.slow
-def test_two_hosts_train_together_and_resume_on_one_device(tmp_path):
+def test_two_hosts_train_together(tmp_path):
     """Two processes of 2 CPU devices each, joined by jax.distributed (gloo): one run folder,
-    one checkpoint, restorable in a single one-device process."""
+    one checkpoint (resuming on another device count: the 4-device test above)."""
     args = [sys.executable, "-m", "ctsac_jax.train", "--config", "smoke",
             f"train.run_dir={tmp_path}", "train.num_envs=8", "agent.batch_size=32",
             "agent.network=mlp", "agent.critic_network=mlp", "train.total_env_steps=160",
@@ -127,11 +127,3 @@ def test_two_hosts_train_together_and_resume_on_one_device(tmp_path):
     assert (run / "process1" / "metrics.jsonl").is_file() and (run / "summary.json").is_file()
     recs = [json.loads(x) for x in open(run / "metrics.jsonl")]
     assert recs[-1]["env_steps"] == 160
-    env = dict(os.environ, PYTHONPATH=ROOT)
-    env.pop("XLA_FLAGS", None)
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--resume", str(run),
-                        "train.devices=1", "train.total_env_steps=320"], capture_output=True,
-                       text=True, cwd=ROOT, env=env, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "at 160 env steps" in r.stdout
-    assert [json.loads(x) for x in open(run / "metrics.jsonl")][-1]["env_steps"] == 320

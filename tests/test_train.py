@@ -32,6 +32,7 @@ def test_configs_load_and_validate():
     assert (p.agent.embed, p.agent.lr, p.agent.gamma, p.agent.batch_size) == (1024, 5e-4, 0.98, 256)
 
 
+@pytest.mark.fault
 def test_bad_fields_are_named_before_anything_compiles():
     cfg = C.load("smoke")
     with pytest.raises(ConfigError, match="agent.heads"):
@@ -46,6 +47,7 @@ def test_bad_fields_are_named_before_anything_compiles():
         C.load("no_such_config")
 
 
+@pytest.mark.fault
 def test_cli_reports_a_bad_field_in_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--config", "smoke",
                         "agent.dropout=2"], capture_output=True, text=True, cwd=ROOT)
@@ -82,6 +84,7 @@ def test_checkpoint_resume_is_exact(tmp_path):
     del like
 
 
+@pytest.mark.fault
 def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
     from ctsac_jax.train import run
 
@@ -89,6 +92,44 @@ def test_non_finite_loss_stops_with_a_clear_message(tmp_path):
                 "train.checkpoint_every=1")
     with pytest.raises(SystemExit, match="non-finite"):
         run(cfg, quiet=True)
+
+
+def test_trainer_updates_with_the_eq8_temperature_of_the_stage(tmp_path):
+    """The temperature the SAC update uses (its reported alpha) is eq. 8's
+    alpha0 / (1 + tau n_e) for the episodes n_e completed in the current stage, falls as they
+    end, and is alpha0 again after the stage changes (n_e reset). One round a chunk, so a
+    chunk's single update is computed from the chunk's final curriculum state. The stage change
+    is made by the trainer's curriculum from outcomes marked successful on the host: untrained
+    robots on level 1 rarely reach a goal."""
+    from ctsac_jax.trainer import Trainer
+
+    alpha0, decay = 0.5, 0.5
+    cfg = smoke(tmp_path, "agent.network=mlp", "agent.temperature=eq8", f"agent.alpha0={alpha0}",
+                f"agent.alpha_decay={decay}", "train.chunk_rounds=1", "train.learning_starts=16",
+                "curriculum.window=1", "curriculum.min_episodes=1")
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
+    chunk = tr.jit_chunk()
+    f = np.float32
+    seen = []
+    for _ in range(400):
+        if seen and seen[-1]["n_e"] >= 1 and seen[-1]["stage"] == 1:
+            ts = ts.replace(cur=ts.cur.replace(ring_success=jax.numpy.ones_like(
+                ts.cur.ring_success)))
+        ts, st = chunk(ts, tr.bank)
+        st = jax.device_get(st)
+        if st["n_updates"]:
+            assert st["n_updates"] == 1
+            eq8 = f(alpha0) / (f(1) + f(decay) * f(st["n_e"]))
+            np.testing.assert_allclose(st["alpha"], eq8, rtol=1e-6)
+            np.testing.assert_allclose(st["alpha_eq8"], eq8, rtol=1e-6)
+            seen.append(st)
+            if st["stage"] == 2:
+                break
+    assert seen and seen[-1]["stage"] == 2, "the stage never changed"
+    before = [s["alpha"] for s in seen if s["stage"] == 1]
+    assert before[0] == alpha0 and min(before) < alpha0, "alpha falls as episodes end"
+    assert seen[-1]["alpha"] == alpha0 and seen[-1]["n_e"] == 0, "n_e and alpha restart"
 
 
 def test_run_writes_its_outputs_and_resumes(tmp_path):
@@ -102,9 +143,11 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert os.listdir(os.path.join(d, "tb"))
     recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", d,
-                        "train.total_env_steps=3200"], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-2000:]
+    # The command's main in this process: a fresh process resumes in the SIGTERM and SIGKILL
+    # tests, and a second start of the trainer here would cost half a minute.
+    from ctsac_jax.train import main
+
+    assert main(["--quiet", "--resume", d, "train.total_env_steps=3200"]) == 0
     recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
 
@@ -144,6 +187,7 @@ def test_learning_raises_success_on_an_easy_level(tmp_path):
     assert mean >= 0.5 and mean >= before + 0.25, (before, after)
 
 
+@pytest.mark.fault
 def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
     """Preemption: SIGTERM during training writes a checkpoint of the last chunk and a summary,
     exits with status 0 within seconds, and the run resumes from that checkpoint."""
@@ -183,8 +227,7 @@ def test_sigterm_checkpoints_and_exits_cleanly(tmp_path):
     ck.close()
     n = len(open(metrics).read().splitlines())
     assert step == n, "the checkpoint is the last chunk's"
-    r = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--quiet", "--resume", run,
-                        f"train.total_env_steps={s['env_steps'] + 1}"],
-                       capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr[-2000:]
+    from ctsac_jax.train import main  # a fresh process resumes in the SIGKILL test
+
+    assert main(["--quiet", "--resume", run, f"train.total_env_steps={s['env_steps'] + 1}"]) == 0
     assert json.load(open(os.path.join(run, "summary.json")))["env_steps"] > s["env_steps"]
