@@ -120,19 +120,6 @@ def tile_physics(bank: MjxBank, frictions: Sequence[float], motor_limits: Sequen
                    friction=fr, motor_limit=ml, **tiled), combos
 
 
-def _yaw(q):
-    return jnp.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-
-
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
-    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
-    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                      w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                      w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
 class MjxNavEnv(NavEnv):
     """NavEnv with MJX physics (module docstring); brax Env interface, reset/step of one robot,
     jax.vmap for many. `bank` may be a WorldBank (converted at the spec's friction and motor
@@ -177,8 +164,8 @@ class MjxNavEnv(NavEnv):
         """Physics data with the robot at rest at the episode's start pose."""
         ids = self.ids
         th = s.robot.theta
-        quat = _quat_mul(jnp.stack([jnp.cos(th / 2), 0.0 * th, 0.0 * th, jnp.sin(th / 2)]),
-                         jnp.asarray(ids.rest_quat, jnp.float32))
+        turn = jnp.stack([jnp.cos(th / 2), 0.0 * th, 0.0 * th, jnp.sin(th / 2)])
+        quat = mjx_scene.quat_mul(turn, jnp.asarray(ids.rest_quat, jnp.float32), jnp)
         qpos = jnp.concatenate([jnp.stack([s.robot.x, s.robot.y, jnp.float32(ids.rest_z)]),
                                 quat, jnp.zeros(self.mx.nq - 7)])
         d = self.d0.replace(qpos=qpos.astype(self.d0.qpos.dtype))
@@ -200,7 +187,7 @@ class MjxNavEnv(NavEnv):
         """Pose (true, from the free joint) and wheel-encoder velocities of the robot."""
         sp = self.spec
         wl, wr = d.qvel[self.ids.wheel_dofs[0]], d.qvel[self.ids.wheel_dofs[1]]
-        return Robot(x=d.qpos[0], y=d.qpos[1], theta=_yaw(d.qpos[3:7]),
+        return Robot(x=d.qpos[0], y=d.qpos[1], theta=mjx_scene.yaw(d.qpos[3:7], jnp),
                      v=sp.wheel_radius * (wl + wr) / 2, w=sp.wheel_radius * (wr - wl) / sp.track)
 
     def physics(self, m, d, target, integ, limit):

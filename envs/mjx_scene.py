@@ -161,6 +161,15 @@ def scene_xml(cfg: EnvConfig, spec: RobotSpec, n_slots: int, boxes_xy=None) -> s
     ci = _inertia_cylinder(spec.chassis_mass, 0.1, 0.15)
     wi = _inertia_cylinder(spec.wheel_mass, r, 0.018)
     wheel_inertia = f"{wi[0]:.6g} {wi[2]:.6g} {wi[0]:.6g}"  # the axle is the body's y axis
+    sides = (("wheel_left", L / 2), ("wheel_right", -L / 2))
+    wheels = "\n".join(f"""      <body name="{n}" pos="0 {y} 0">
+        <joint name="{n}" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0" mass="{spec.wheel_mass}" diaginertia="{wheel_inertia}"/>
+        <geom name="{n}" type="sphere" size="{r}" material="robot" group="2"
+              contype="{_FLOOR_BITS}" conaffinity="0" condim="3" friction="0 0 0"/>
+      </body>""" for n, y in sides)
+    motors = "\n".join(f"""    <velocity name="{n}" joint="{n}" kv="{spec.kv}" forcelimited="true"
+              forcerange="{-spec.motor_limit} {spec.motor_limit}"/>""" for n, _ in sides)
     return f"""<mujoco model="ctsac_mjx_nav">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{spec.physics_dt}" integrator="implicitfast" cone="pyramidal"
@@ -191,25 +200,11 @@ def scene_xml(cfg: EnvConfig, spec: RobotSpec, n_slots: int, boxes_xy=None) -> s
       <geom name="caster" type="sphere" size="{r}" pos="{spec.caster_x} 0 0" material="robot"
             group="2" contype="{_FLOOR_BITS}" conaffinity="0" condim="1" priority="1"
             friction="0 0 0"/>
-      <body name="wheel_left" pos="0 {L / 2} 0">
-        <joint name="wheel_left" type="hinge" axis="0 1 0"/>
-        <inertial pos="0 0 0" mass="{spec.wheel_mass}" diaginertia="{wheel_inertia}"/>
-        <geom name="wheel_left" type="sphere" size="{r}" material="robot" group="2"
-              contype="{_FLOOR_BITS}" conaffinity="0" condim="3" friction="0 0 0"/>
-      </body>
-      <body name="wheel_right" pos="0 {-L / 2} 0">
-        <joint name="wheel_right" type="hinge" axis="0 1 0"/>
-        <inertial pos="0 0 0" mass="{spec.wheel_mass}" diaginertia="{wheel_inertia}"/>
-        <geom name="wheel_right" type="sphere" size="{r}" material="robot" group="2"
-              contype="{_FLOOR_BITS}" conaffinity="0" condim="3" friction="0 0 0"/>
-      </body>
+{wheels}
     </body>
   </worldbody>
   <actuator>
-    <velocity name="wheel_left" joint="wheel_left" kv="{spec.kv}" forcelimited="true"
-              forcerange="{-spec.motor_limit} {spec.motor_limit}"/>
-    <velocity name="wheel_right" joint="wheel_right" kv="{spec.kv}" forcelimited="true"
-              forcerange="{-spec.motor_limit} {spec.motor_limit}"/>
+{motors}
   </actuator>
 </mujoco>
 """
@@ -256,14 +251,19 @@ def _settle(model):
         mujoco.mj_step(model, data)
     q = data.qpos[3:7].copy()
     # Keep the pitch and roll it settled to, drop any yaw it picked up.
-    yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-    half = np.array([math.cos(-yaw / 2), 0, 0, math.sin(-yaw / 2)])
-    q = _quat_mul(half, q)
+    y = yaw(q)
+    q = quat_mul(np.array([math.cos(-y / 2), 0, 0, math.sin(-y / 2)]), q)
     return float(data.qpos[2]), q / np.linalg.norm(q)
 
 
-def _quat_mul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+def yaw(q, xp=np):
+    """Heading of a (w, x, y, z) quaternion; xp: numpy or jax.numpy."""
+    return xp.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+
+
+def quat_mul(a, b, xp=np):
+    """Hamilton product of (w, x, y, z) quaternions; xp: numpy or jax.numpy."""
+    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
+    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
+    return xp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
