@@ -76,17 +76,16 @@ def _terminate_as_interrupt(signum, frame):
 
 
 def _new_run_dir(cfg: Config) -> str:
-    now = time.time()
-    if jax.process_count() > 1:  # every host must name the same folder: host 0's clock
+    now, hosts = time.time(), jax.process_count()
+    if hosts > 1:  # every host must name the same folder: host 0's clock
         from jax.experimental import multihost_utils
 
         now = float(multihost_utils.broadcast_one_to_all(np.float64(now)))
-        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
-        d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}")
-        os.makedirs(d, exist_ok=True)
-        return d
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
     d = os.path.join(cfg.train.run_dir, f"{cfg.name}-{stamp}")
+    if hosts > 1:  # the other hosts create it too; a taken name cannot be agreed on here
+        os.makedirs(d, exist_ok=True)
+        return d
     n = 1
     while os.path.exists(d):
         n += 1
