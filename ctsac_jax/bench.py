@@ -195,9 +195,12 @@ def bench_raycast(n=16384, unrolls=(1, 4, 8, 32), iters=(32,)):
 
 
 def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robots=(),
-                dtype=None, reps=10, configs=()):
+                dtype=None, reps=10, configs=(), overrides=()):
     """Isolated SAC update times. `sizes`: (name, embed) of the paper's architecture;
-    `configs`: (config name, [batches]) whose agent section is timed as it is, at each batch."""
+    `configs`: (config name, [batches]) whose agent section, after `overrides`
+    (section.field=value), is timed at each batch. On a GPU each row also counts the kernels
+    one update launches and their device-busy time (ctsac_jax.profiling)."""
+    from ctsac_jax.profiling import device_kernels
     import dataclasses
 
     from ctsac_jax import config as config_mod
@@ -214,7 +217,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
                 kw["compute_dtype"] = dtype
             todo.append((name, AgentConfig(**kw)))
     for name, bs in configs:
-        a0 = config_mod.load(name).agent
+        a0 = validate(config_mod.apply_overrides(config_mod.load(name), list(overrides))).agent
         for B in bs:
             todo.append((name, dataclasses.replace(a0, batch_size=B, **(
                 dict(compute_dtype=dtype) if dtype else {}))))
@@ -243,10 +246,15 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
             st, _ = c(st, batch, k, 1.0)
         _sync(st)
         sec = (time.perf_counter() - t) / reps
+        prof = device_kernels(c, (st, batch, jax.random.PRNGKey(4), 1.0), n_calls=5, top=5)
         out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
                                    critic=a.critic_network or a.network, history=a.history,
+                                   attention=a.attention, optimizer=a.optimizer,
                                    ms_per_update=1000 * sec, updates_per_s=1 / sec,
-                                   compile_s=comp))
+                                   compile_s=comp,
+                                   kernels_per_update=prof and prof.get("kernels_per_call"),
+                                   busy_ms_per_update=prof and prof.get("busy_us_per_call", 0) / 1e3,
+                                   top_kernels=prof and prof.get("top")))
         print(json.dumps(out["updates"][-1]), flush=True)  # a killed run keeps its rows
     for name, E, n, g in robots:
         from ctsac_jax.trainer import Trainer
@@ -463,7 +471,7 @@ def _print(res):
         if not rows:
             return
         print(f"\n{title}")
-        keys = list(rows[0])
+        keys = [k for k in rows[0] if k != "top_kernels" and not isinstance(rows[0][k], (list, dict))]
         print(" | ".join(keys))
         for r in rows:
             print(" | ".join(f"{r.get(k):,.4g}" if isinstance(r.get(k), float) else str(r.get(k))
@@ -497,7 +505,7 @@ def main(argv=None):
     ap.add_argument("--devices", type=int, nargs="*", default=[1],
                     help="parallel: mesh sizes beside the plain program")
     ap.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
-                    help="parallel: config overrides")
+                    help="parallel, train --configs: config overrides")
     ap.add_argument("--friction", default="0.3,1.0", help="tracking: frictions, comma-separated")
     ap.add_argument("--motor-limit", default="0.02,1.5",
                     help="tracking: wheel torque limits in N m, comma-separated")
@@ -514,10 +522,19 @@ def main(argv=None):
     elif a.what == "train":
         chunks = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2]),
                    int(c.split(":")[3])) for c in a.chunks]
-        configs = [(c.split(":")[0], [int(b) for b in c.split(":")[1].split(",")])
-                   for c in a.configs]
-        res = bench_train(sizes if (a.sizes or not configs) else [], a.batches, chunks, a.dtype,
-                          configs=configs)
+        try:
+            configs = [(c.split(":")[0], [int(b) for b in c.split(":")[1].split(",")])
+                       for c in a.configs]
+        except (IndexError, ValueError):
+            ap.error(f"--configs takes NAME:B1,B2,... with integer batches, got {a.configs}")
+        if any(b < 1 for _, bs in configs for b in bs) or any(b < 1 for b in a.batches):
+            ap.error("batch sizes must be positive")
+        from ctsac_jax.config import ConfigError
+        try:
+            res = bench_train(sizes if (a.sizes or not configs) else [], a.batches, chunks,
+                              a.dtype, configs=configs, overrides=a.set)
+        except ConfigError as e:
+            ap.error(str(e))
     elif a.what == "parallel":
         res = bench_parallel(a.config, a.set, a.devices)
     elif a.what == "mjx":
