@@ -36,6 +36,12 @@ class AgentConfig:
     critic_network: str = ""
     critic_hidden: Tuple[int, ...] = (512, 512)
     compute_dtype: str = "float32"  # "bfloat16" runs the matrix products in bf16
+    # (ours) "einsum": attention as batched matrix products; "fused": the same sums as
+    # elementwise-reduce kernels (networks.attend), faster at the paper's T = 10 on a GPU.
+    attention: str = "einsum"
+    # (ours) "tree": optax.adamw per parameter array; "flat": the same AdamW over one vector per
+    # network (sac.flat_adamw), fewer kernels per update. Checkpoints resume only in their own.
+    optimizer: str = "tree"
     log_std_min: float = -10.0
     log_std_max: float = 2.0
     lr: float = 5e-4  # paper III-B
@@ -182,6 +188,8 @@ def validate(cfg: Config) -> Config:
          "must list positive widths")
     need(a.compute_dtype in ("float32", "bfloat16"), "agent.compute_dtype",
          "must be 'float32' or 'bfloat16'")
+    need(a.attention in ("einsum", "fused"), "agent.attention", "must be 'einsum' or 'fused'")
+    need(a.optimizer in ("tree", "flat"), "agent.optimizer", "must be 'tree' or 'flat'")
     need(a.log_std_min < a.log_std_max, "agent.log_std_min", "must be below log_std_max")
     need(a.lr > 0, "agent.lr", "must be positive")
     need(a.weight_decay >= 0, "agent.weight_decay", "must be >= 0")

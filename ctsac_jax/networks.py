@@ -62,11 +62,35 @@ def _dropout(mod: nn.Module, x, rate: float, train):
     return jnp.where(train, jnp.where(m, x / keep, 0.0).astype(x.dtype), x)
 
 
+def attention_weights(q, k, vis, impl: str):
+    """softmax_k(q_t . k_k / sqrt(dh)) over the visible steps: q, k (..., T, H, dh), vis
+    (..., T, T) -> (..., H, T, T) for "einsum", (..., T, T, H) for "fused".
+
+    "einsum": two batched matrix products (the original layout). "fused" (ours): the same sums
+    as broadcast products reduced over one axis, which XLA fuses into elementwise-reduce
+    kernels: at T = 10 and dh = 16 a batched product is thousands of 10 x 16 x 10 matrices,
+    far below what a matrix unit needs, and its layout changes cost kernels of their own."""
+    root = math.sqrt(q.shape[-1])
+    if impl == "fused":
+        logits = jnp.sum((q[..., :, None, :, :] * k[..., None, :, :, :]).astype(jnp.float32), -1)
+        return jax.nn.softmax(jnp.where(vis[..., None], logits / root, -1e30), axis=-2)
+    logits = jnp.einsum("...thd,...khd->...htk", q, k).astype(jnp.float32) / root
+    return jax.nn.softmax(jnp.where(vis[..., None, :, :], logits, -1e30), axis=-1)
+
+
+def attention_out(w, v, impl: str):
+    """sum_k w[t, k] v[k] per head -> (..., T, H, dh), w in attention_weights' layout."""
+    if impl == "fused":
+        return jnp.sum(w[..., None] * v[..., None, :, :, :], -3)
+    return jnp.einsum("...htk,...khd->...thd", w, v)
+
+
 class Attention(nn.Module):
     embed: int
     heads: int
     dropout: float
     dtype: jnp.dtype
+    impl: str = "einsum"
 
     @nn.compact
     def __call__(self, q_in, kv_in, vis, train):
@@ -80,10 +104,12 @@ class Attention(nn.Module):
             q = dense((H, dh), "q")(q_in)
             kv = dense((2, H, dh), "kv")(kv_in)
             k, v = kv[..., 0, :, :], kv[..., 1, :, :]
-        logits = jnp.einsum("...thd,...khd->...htk", q, k).astype(jnp.float32) / math.sqrt(dh)
-        logits = jnp.where(vis[..., None, :, :], logits, -1e30)
-        w = _dropout(self, jax.nn.softmax(logits, axis=-1), self.dropout, train)
-        out = jnp.einsum("...htk,...khd->...thd", w.astype(self.dtype), v)
+        w = attention_weights(q, k, vis, self.impl)
+        if self.impl == "fused":  # the einsum layout's dropout mask, so both draw the same
+            w = jnp.moveaxis(_dropout(self, jnp.moveaxis(w, -1, -3), self.dropout, train), -3, -1)
+        else:
+            w = _dropout(self, w, self.dropout, train)
+        out = attention_out(w.astype(self.dtype), v, self.impl)
         return nn.DenseGeneral(E, axis=(-2, -1), dtype=self.dtype, name="out")(out)
 
 
@@ -96,11 +122,12 @@ class Block(nn.Module):
     dropout: float
     dtype: jnp.dtype
     cross: bool = False
+    attention: str = "einsum"
 
     @nn.compact
     def __call__(self, x, vis, train, memory=None):
         att = lambda name: Attention(self.embed, self.heads, self.dropout, self.dtype,  # noqa
-                                     name=name)
+                                     self.attention, name=name)
         ln = lambda name: nn.LayerNorm(dtype=jnp.float32, name=name)  # noqa: E731
         x = ln("ln_self")(x + _dropout(self, att("self")(x, x, vis, train), self.dropout, train))
         if self.cross:
@@ -123,6 +150,7 @@ class TransformerNet(nn.Module):
     ff_mult: int = 4
     dropout: float = 0.1
     dtype: jnp.dtype = jnp.float32
+    attention: str = "einsum"
 
     @nn.compact
     def __call__(self, x, seg, train=False):
@@ -131,7 +159,7 @@ class TransformerNet(nn.Module):
         h = nn.Dense(self.embed, dtype=self.dtype, name="embed")(x.astype(self.dtype))
         h = h + sinusoid(T, self.embed).astype(h.dtype)
         blk = dict(embed=self.embed, heads=self.heads, ff_mult=self.ff_mult,
-                   dropout=self.dropout, dtype=self.dtype)
+                   dropout=self.dropout, dtype=self.dtype, attention=self.attention)
         e = _dropout(self, h, self.dropout, train)
         for i in range(self.enc_layers):
             e = Block(**blk, name=f"enc{i}")(e, vis, train)
@@ -139,8 +167,11 @@ class TransformerNet(nn.Module):
         for i in range(self.dec_layers):
             d = Block(**blk, cross=True, name=f"dec{i}")(d, vis, train, memory=e)
         w = vis.astype(jnp.float32)
-        mean = jnp.einsum("...tk,...ke->...te", w / w.sum(-1, keepdims=True),
-                          d.astype(jnp.float32))
+        w = w / w.sum(-1, keepdims=True)
+        if self.attention == "fused":
+            mean = jnp.sum(w[..., None] * d.astype(jnp.float32)[..., None, :, :], -2)
+        else:
+            mean = jnp.einsum("...tk,...ke->...te", w, d.astype(jnp.float32))
         f = jnp.concatenate([mean, h.astype(jnp.float32)], -1)
         f = nn.relu(nn.Dense(self.embed, dtype=self.dtype, name="head1")(f))
         return nn.Dense(self.out, dtype=jnp.float32, name="head2")(f).astype(jnp.float32)
@@ -191,7 +222,8 @@ def make_net(agent_cfg, out: int, kind: str | None = None) -> nn.Module:
     if kind == "transformer":
         return TransformerNet(out=out, embed=agent_cfg.embed, heads=agent_cfg.heads,
                               enc_layers=agent_cfg.enc_layers, dec_layers=agent_cfg.dec_layers,
-                              ff_mult=agent_cfg.ff_mult, dropout=agent_cfg.dropout, dtype=dtype)
+                              ff_mult=agent_cfg.ff_mult, dropout=agent_cfg.dropout, dtype=dtype,
+                              attention=agent_cfg.attention)
     return MLPNet(out=out, hidden=tuple(agent_cfg.mlp_hidden), dtype=dtype)
 
 

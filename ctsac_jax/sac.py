@@ -63,6 +63,28 @@ def _decay_mask(min_ndim):
     return lambda params: jax.tree.map(lambda p: p.ndim >= min_ndim, params)
 
 
+def flat_adamw(weight_decay: float, decay_mask_fn, eps: float = 1e-8):
+    """(ours) AdamW at learning rate 1 over all of a network's parameters as one vector: the
+    same arithmetic as optax.adamw(1.0, weight_decay, mask=...), in a couple of kernels
+    instead of a few per parameter array (a step is launch-bound at these sizes). The state is
+    one (mu, nu) vector pair plus the count."""
+    from jax.flatten_util import ravel_pytree
+
+    inner = optax.scale_by_adam(eps=eps)
+
+    def init(params):
+        return inner.init(ravel_pytree(params)[0])
+
+    def update(grads, state, params):
+        flat_p, unravel = ravel_pytree(params)
+        wd = ravel_pytree(jax.tree.map(lambda p, m: jnp.full(p.shape, weight_decay * m, p.dtype),
+                                       params, decay_mask_fn(params)))[0]
+        u, state = inner.update(ravel_pytree(grads)[0], state, flat_p)
+        return unravel(-(u + wd * flat_p)), state
+
+    return optax.GradientTransformation(init, update)
+
+
 def clip_per_network(grads, max_norm, stacked: bool):
     """Gradient-norm clipping per network (the original code clips each one to 0.5)."""
     if not stacked:
@@ -79,8 +101,12 @@ class SAC:
         self.actor_net = networks.make_net(a, 2 * act_dim)
         self.critic_net = networks.make_net(a, 1, a.critic_network or a.network)
         # Learning rate 1 here, the state's hp["lr"] applied in update(): see scaled().
-        self.actor_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(2))
-        self.critic_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(3))
+        if a.optimizer == "flat":
+            self.actor_tx = flat_adamw(a.weight_decay, _decay_mask(2))
+            self.critic_tx = flat_adamw(a.weight_decay, _decay_mask(3))
+        else:
+            self.actor_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(2))
+            self.critic_tx = optax.adamw(1.0, weight_decay=a.weight_decay, mask=_decay_mask(3))
         self.alpha_tx = optax.adam(1.0)
         # Under jit: op by op, flax's init of the stacked critics took 20 s on a CPU.
         self._jit_init = jax.jit(self._init)

@@ -27,7 +27,7 @@ OUT_OF_RANGE = {
     "agent.enc_layers": ["-1"], "agent.dec_layers": ["0"], "agent.ff_mult": ["0"],
     "agent.dropout": ["1", "-0.1"], "agent.mlp_hidden": ["", "0,256"],
     "agent.critic_network": ["gru"], "agent.critic_hidden": ["", "512,0"],
-    "agent.compute_dtype": ["float16"], "agent.log_std_min": ["3"], "agent.log_std_max": ["-11"],
+    "agent.compute_dtype": ["float16"], "agent.attention": ["flash"], "agent.optimizer": ["sgd"], "agent.log_std_min": ["3"], "agent.log_std_max": ["-11"],
     "agent.lr": ["0", "-1e-3"], "agent.weight_decay": ["-1"], "agent.grad_clip": ["0"],
     "agent.gamma": ["1", "0", "1.5"], "agent.tau": ["0", "1.5"], "agent.target_every": ["0"],
     "agent.policy_every": ["0"], "agent.batch_size": ["0", "10000000"],
