@@ -48,6 +48,7 @@ class AgentConfig:
     weight_decay: float = 1e-4  # (ours) the paper uses weight decay without a value
     grad_clip: float = 0.5  # original code, per network
     gamma: float = 0.98  # paper III-B
+    n_step: int = 1  # (ours, SAC only) n-step return; 1 = the paper's one-step target
     tau: float = 0.005  # soft update of V target, original code
     target_every: int = 2  # V target and actor updated every 2 updates, original code
     policy_every: int = 2
@@ -195,6 +196,8 @@ def validate(cfg: Config) -> Config:
     need(a.weight_decay >= 0, "agent.weight_decay", "must be >= 0")
     need(a.grad_clip > 0, "agent.grad_clip", "must be positive")
     need(0 < a.gamma < 1, "agent.gamma", "must lie in (0, 1)")
+    need(1 <= a.n_step <= 64, "agent.n_step", "must lie in 1..64")
+    need(a.n_step == 1 or a.algo == "sac", "agent.n_step", "n-step returns are SAC's only (TD3: 1)")
     need(0 < a.tau <= 1, "agent.tau", "must lie in (0, 1]")
     need(a.target_every >= 1, "agent.target_every", "must be >= 1")
     need(a.policy_every >= 1, "agent.policy_every", "must be >= 1")
@@ -225,8 +228,9 @@ def validate(cfg: Config) -> Config:
     need(t.eval_episodes >= 0, "train.eval_episodes", "must be >= 0")
     need(t.devices >= 0, "train.devices", "must be >= 0 (0: every visible device)")
     slots = t.replay_capacity // t.num_envs
-    need(slots >= a.history + 2, "train.replay_capacity",
-         f"must hold at least agent.history + 2 = {a.history + 2} steps per robot "
+    span = a.history + a.n_step - 1  # transitions per replayed window
+    need(slots >= span + 2, "train.replay_capacity",
+         f"must hold at least agent.history + agent.n_step + 1 = {span + 2} steps per robot "
          f"({t.num_envs} robots)")
     # Issue 11: values the checks above let through, and combinations of fields.
     import math
@@ -251,7 +255,7 @@ def validate(cfg: Config) -> Config:
     need(t.learning_starts <= held, "train.learning_starts",
          f"must not exceed the {held:,} transitions the replay buffer holds (learning would "
          f"never start)")
-    windows = t.num_envs * (slots - a.history)
+    windows = t.num_envs * (slots - span)
     need(a.batch_size <= windows, "agent.batch_size",
          f"must not exceed the {windows:,} windows of T = {a.history} steps the replay buffer "
          f"holds ({t.num_envs} robots x ({slots} rows - T)); raise train.replay_capacity")

@@ -85,6 +85,28 @@ def flat_adamw(weight_decay: float, decay_mask_fn, eps: float = 1e-8):
     return optax.GradientTransformation(init, update)
 
 
+def n_step_target(reward, term, trunc, gamma):
+    """The n-step return of the learned transition (FastTD3's n-step, time-out aware): reward,
+    term, trunc (B, n) for the steps t .. t+n-1 -> (return, bootstrap weight, mask), so that
+    y = return + weight * V_target(h_{t+n}).
+    The sum stops at the first terminal step (goal or collision: no bootstrap). A time-out
+    inside the n steps leaves no stored successor to bootstrap from, so such windows take no
+    loss (mask 0), as a time-out at step t itself always did. n = 1 is eq. SAC's one-step
+    target: r_t + gamma (1 - term_t) V_target(h_{t+1}), masked at time-outs."""
+    n = reward.shape[-1]
+    term = term.astype(jnp.float32)
+    trunc = trunc.astype(jnp.float32)
+    ended = jnp.maximum(term, trunc)
+    # alive[k]: no step before k ended the episode (alive[0] = 1).
+    alive = jnp.concatenate([jnp.ones_like(ended[:, :1]),
+                             jnp.cumprod(1.0 - ended, -1)[:, :-1]], -1)
+    disc = gamma ** jnp.arange(n, dtype=jnp.float32)
+    ret = jnp.sum(disc * alive * reward, -1) if n > 1 else reward[:, 0]
+    boot = gamma ** n * jnp.prod(1.0 - ended, -1) if n > 1 else gamma * (1.0 - term[:, 0])
+    mask = 1.0 - jnp.max(alive * trunc, -1)
+    return ret, boot, mask
+
+
 def clip_per_network(grads, max_norm, stacked: bool):
     """Gradient-norm clipping per network (the original code clips each one to 0.5)."""
     if not stacked:
@@ -161,16 +183,20 @@ class SAC:
     def alpha(self, state: SACState, alpha_eq8):
         return jnp.exp(state.log_alpha) if self.cfg.temperature == "learned" else alpha_eq8
 
+    def window(self) -> int:
+        """Transitions per replayed window: T (history, the last one learned) + n_step - 1."""
+        return self.cfg.history + self.cfg.n_step - 1
+
     def _losses(self, actor_p, critic_p, state: SACState, batch, key, alpha):
-        T, hp = self.cfg.history, state.hp
+        T, n, hp = self.cfg.history, self.cfg.n_step, state.hp
         obs, first = batch["obs"], batch["first"]
         seg_all = segment_ids(first)
-        S, S2 = obs[:, :T], obs[:, 1:]  # the history at the current step and one step on
-        seg, seg2 = seg_all[:, :T], seg_all[:, 1:]
+        S, S2 = obs[:, :T], obs[:, n:n + T]  # the history at the current step and n steps on
+        seg, seg2 = seg_all[:, :T], seg_all[:, n:n + T]
         k_act, k_drop_a, k_drop_c = jax.random.split(key, 3)
         mu, log_std = self.improve(actor_p, batch, True, {"dropout": k_drop_a})
         pi, logp = networks.squashed_gaussian(mu, log_std, k_act)  # (B, A), (B,)
-        acts = batch["action"]  # (B, T, A): the burn-in steps' stored actions, then a_t
+        acts = batch["action"][:, :T]  # (B, T, A): the burn-in steps' stored actions, then a_t
         zero_a = jnp.zeros_like(acts)
         with_a = lambda act: jnp.concatenate([S, act], -1)  # noqa: E731
         x = jnp.stack([with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(acts),
@@ -188,9 +214,9 @@ class SAC:
         min_q_pi = jnp.minimum(q1_pi, q2_pi)
         v_goal = sg(min_q_pi - alpha * logp)
         loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
-        term = batch["term"][:, -1].astype(jnp.float32)
-        y = sg(hp["reward_scale"] * batch["reward"][:, -1] + hp["gamma"] * (1.0 - term) * v_next)
-        mask = 1.0 - batch["trunc"][:, -1].astype(jnp.float32)
+        ret, boot, mask = n_step_target(batch["reward"][:, T - 1:], batch["term"][:, T - 1:],
+                                        batch["trunc"][:, T - 1:], hp["gamma"])
+        y = sg(hp["reward_scale"] * ret + boot * v_next)
         loss_q = 0.5 * jnp.sum(mask * ((q1 - y) ** 2 + (q2 - y) ** 2)) / jnp.maximum(mask.sum(), 1)
         loss_pi = jnp.mean(alpha * logp - min_q_pi)
         aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),

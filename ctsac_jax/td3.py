@@ -68,6 +68,10 @@ class TD3:
         frac = jnp.clip(robot_steps / a.td3_expl_decay_steps, 0.0, 1.0)
         return hi + (lo - hi) * frac
 
+    def window(self) -> int:
+        """Transitions per replayed window: T (one-step targets)."""
+        return self.cfg.history
+
     def act(self, actor_params, obs_seq, first, valid, key, robot_steps=0, deterministic=False):
         a = self.pi(actor_params, obs_seq[:, -1:])[:, 0]
         if deterministic:

@@ -193,14 +193,15 @@ class Trainer:
         ts, st = carry
         if c.train.grad_steps == 0:
             return (ts, st), None
+        span = self.agent.window()
         ready = (ts.replay.size * self.N >= c.train.learning_starts) & rb_mod.can_sample(
-            ts.replay, self.T)
+            ts.replay, span)
         alpha = cur_mod.temperature(ts.cur, ts.agent.hp["alpha0"], c.agent.alpha_decay)
 
         def learn(agent_state):
             def one(a_state, k):
                 k1, k2 = jax.random.split(k)
-                batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, self.T, self._window)
+                batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, span, self._window)
                 a_state, aux = self.agent.update(a_state, batch, k2, alpha)
                 return a_state, {kk: aux[kk] for kk in self.loss_keys}
 

@@ -29,7 +29,7 @@ OUT_OF_RANGE = {
     "agent.critic_network": ["gru"], "agent.critic_hidden": ["", "512,0"],
     "agent.compute_dtype": ["float16"], "agent.attention": ["flash"], "agent.optimizer": ["sgd"], "agent.log_std_min": ["3"], "agent.log_std_max": ["-11"],
     "agent.lr": ["0", "-1e-3"], "agent.weight_decay": ["-1"], "agent.grad_clip": ["0"],
-    "agent.gamma": ["1", "0", "1.5"], "agent.tau": ["0", "1.5"], "agent.target_every": ["0"],
+    "agent.gamma": ["1", "0", "1.5"], "agent.n_step": ["0", "65"], "agent.tau": ["0", "1.5"], "agent.target_every": ["0"],
     "agent.policy_every": ["0"], "agent.batch_size": ["0", "10000000"],
     "agent.temperature": ["fixed"], "agent.alpha0": ["-1"], "agent.alpha_decay": ["-1e-6"],
     "agent.reward_scale": ["0", "-2"], "agent.td3_hidden": ["", "0", "800,-1"],
