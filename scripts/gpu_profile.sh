@@ -14,6 +14,6 @@ T=200 run base $P --batches 1024 4096 --attn-micro
 T=150 run fused_flat $P --batches 1024 4096 16384 --no-parts --set agent.attention=fused agent.optimizer=flat
 T=60 run fused $P --batches 4096 --no-parts --set agent.attention=fused
 T=60 run flat $P --batches 4096 --no-parts --set agent.optimizer=flat
-XLA_FLAGS="--xla_gpu_enable_command_buffer=" T=60 run nocmdbuf $P --batches 4096 --no-parts
+# XLA_FLAGS="--xla_gpu_enable_command_buffer=" T=60 run nocmdbuf $P --batches 4096 --no-parts
 grep -A13 "profile_s" "$OUT/log.txt" | head -120 | cut -c1-140
 tar czf "$OUT/hlo.tgz" -C $H . ; ls -la "$OUT"
