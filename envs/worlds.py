@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Tuple
 
 import flax.struct
@@ -39,17 +40,25 @@ class LevelSpec:
     pair_dist: Tuple[float, float] = (2.0, 8.0)
 
 
+# No upper bound: such a level draws pairs as far apart as its world allows (corner to corner:
+# about 26 m in an empty 20 m arena, starts and goals kept clear of the walls).
+ACROSS = math.inf
+
+# Start-goal distances (ours): levels 1-3 stay within 16 m, as at ccf13c3 (levels 1-2
+# unchanged); levels 4-6 reach across the arena, where the six test worlds' goals lie (14-23 m
+# from the start). docs/worlds/pair_distances.png shows the drawn distances beside the test
+# worlds' (python -m envs.render --pair-distances docs/worlds/pair_distances.png).
 LEVELS = (
     LevelSpec("open room, few obstacles", boxes=(2, 5), pair_dist=(1.5, 5.0)),
     LevelSpec("obstacles of various sizes", boxes=(6, 12), box_half=(0.15, 1.2), discs=(3, 6),
               disc_radius=(0.2, 0.9), pair_dist=(3.0, 10.0)),
-    LevelSpec("narrow passages", boxes=(3, 8), walls=2, second_gap=0.5, pair_dist=(4.0, 14.0)),
-    LevelSpec("dead ends", boxes=(3, 8), traps=3, pair_dist=(3.0, 14.0)),
+    LevelSpec("narrow passages", boxes=(3, 8), walls=2, second_gap=0.5, pair_dist=(4.0, 16.0)),
+    LevelSpec("dead ends", boxes=(3, 8), traps=3, pair_dist=(3.0, 22.0)),
     LevelSpec("clutter and dynamic obstacles", boxes=(18, 30), box_half=(0.15, 0.45),
-              discs=(8, 16), disc_radius=(0.15, 0.4), dynamic=(2, 4), pair_dist=(4.0, 16.0)),
+              discs=(8, 16), disc_radius=(0.15, 0.4), dynamic=(2, 4), pair_dist=(4.0, ACROSS)),
     LevelSpec("everything, paths a random obstacle may block", boxes=(6, 12), box_half=(0.15, 0.6),
               discs=(2, 6), walls=1, second_gap=1.0, blocker=0.5, traps=2, dynamic=(2, 4),
-              pair_dist=(5.0, 18.0)),
+              pair_dist=(6.0, ACROSS)),
 )
 
 WALL_HALF = 0.1  # interior and border walls are 0.2 m thick (ours)
@@ -151,20 +160,47 @@ def rasterise(cfg: EnvConfig, solid, discs, carve, blockers):
     return occ | grid.boxes_mask(X, Y, blockers)
 
 
+GOAL_CANDIDATES = 16  # (ours) goal candidate cells per stored pair
+RING = 0.5  # (ours) m: a pair's distance falls within about this much of its drawn target
+
+
 def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
-    """Fields, reachable space and start/goal pairs (anchors first when they qualify)."""
+    """Fields, reachable space and start/goal pairs (anchors first when they qualify).
+
+    Pairs are drawn by distance (ours): each of 2P slots draws a target distance uniformly in
+    [lo, min(hi, the farthest candidate pair of this world)], takes a random start among the
+    2P start candidates that can reach it, and the goal among 16P goal candidates whose
+    distance from that start lies near the target (weight exp(-|d - target| / RING)). So the
+    stored distances spread evenly over the level's range as far as the world reaches, instead
+    of following the distance law of two uniform points (median about 7 m in a 20 m arena,
+    rarely above 18 m)."""
     c = cfg.cell_size
     clear = grid.body_clearance(occ, c)
     reach = grid.largest_component(clear >= cfg.robot_radius + 0.5 * c)
     cand = reach & (clear >= cfg.robot_radius + cfg.clearance)
     P = cfg.pairs_per_world
     X, Y = grid.cell_centres(cfg.grid_size, c)
-    score = jnp.where(cand, jax.random.gumbel(key, cand.shape), -jnp.inf).reshape(-1)
-    _, idx = jax.lax.top_k(score, 4 * P)
+    k_pts, k_t, k_s, k_g = jax.random.split(key, 4)
+    score = jnp.where(cand, jax.random.gumbel(k_pts, cand.shape), -jnp.inf).reshape(-1)
+    n_s = 2 * P  # start candidates; the rest of the top-k are goal candidates
+    _, idx = jax.lax.top_k(score, min(cand.size, n_s + GOAL_CANDIDATES * P))
     ok_pt = score[idx] > -jnp.inf
     pts = jnp.stack([X.reshape(-1)[idx], Y.reshape(-1)[idx]], -1)
-    rand = jnp.concatenate([pts[: 2 * P], pts[2 * P:]], -1)
-    rand_ok = ok_pt[: 2 * P] & ok_pt[2 * P:]
+    starts, goals = pts[:n_s], pts[n_s:]
+    both = ok_pt[:n_s, None] & ok_pt[None, n_s:]
+    d_sg = jnp.where(both, jnp.linalg.norm(starts[:, None] - goals[None], axis=-1), -jnp.inf)
+    far = d_sg.max(1)  # each start's farthest goal candidate (-inf: an invalid start)
+    lo, hi = float(pair_dist[0]), float(pair_dist[1])
+    top = jnp.clip(far.max(), lo, hi)
+    target = lo + (top - lo) * jax.random.uniform(k_t, (n_s,))
+    able = far[None, :] >= target[:, None]  # (slot, start): this start reaches the target
+    s_score = jnp.where(able, jax.random.gumbel(k_s, able.shape), -jnp.inf)
+    s_idx = jnp.where(able.any(1), jnp.argmax(s_score, 1), jnp.argmax(far))
+    g_score = -jnp.abs(d_sg[s_idx] - target[:, None]) / RING + jax.random.gumbel(
+        k_g, (n_s, goals.shape[0]))
+    g_idx = jnp.argmax(g_score, 1)
+    rand = jnp.concatenate([starts[s_idx], goals[g_idx]], -1)
+    rand_ok = jnp.isfinite(g_score.max(1))
 
     def in_cand(p):
         ij = jnp.clip((p / c).astype(jnp.int32), 0, cfg.grid_size - 1)
@@ -173,7 +209,7 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
     anchor_ok = in_cand(anchors[:, :2]) & in_cand(anchors[:, 2:])
     allp = jnp.concatenate([anchors, rand], 0)
     dist = jnp.linalg.norm(allp[:, :2] - allp[:, 2:], axis=-1)
-    ok = jnp.concatenate([anchor_ok, rand_ok]) & (dist >= pair_dist[0]) & (dist <= pair_dist[1])
+    ok = jnp.concatenate([anchor_ok, rand_ok]) & (dist >= lo) & (dist <= hi)
     order = jnp.argsort(~ok, stable=True)[:P]
     return dict(occ=occ.astype(jnp.uint8), field=grid.pack_field(occ, clear, c),
                 pairs=allp[order], n_pairs=jnp.minimum(ok.sum(), P).astype(jnp.int32),
