@@ -53,7 +53,8 @@ def policy_config(agent_cfg, env_cfg, source: dict | None = None) -> dict:
                log_std_min=float(a.log_std_min), log_std_max=float(a.log_std_max),
                n_segments=int(e.n_segments), segmentation=str(e.segmentation),
                max_range=float(e.max_range), v_max=float(e.v_max), w_max=float(e.w_max),
-               goal_dist_scale=float(e.goal_dist_scale), n_beams=int(e.n_beams),
+               goal_dist_scale=float(e.goal_dist_scale),
+               goal_dist_clip=float(e.goal_dist_clip), n_beams=int(e.n_beams),
                trained_dtype=str(a.compute_dtype), source=dict(source or {}))
     if arch == "transformer":
         cfg.update(embed=int(a.embed), heads=int(a.heads), enc_layers=int(a.enc_layers),

@@ -14,7 +14,8 @@ Output: the command (v, w) with v in [0, v_max], w in [-w_max, w_max].
 
 The state is built exactly as the simulator builds it (envs/nav_env.py, envs/lidar.py):
   [segment minima / max_range (d values, direction-aware segments of eq. 1, or uniform),
-   v / v_max, w / w_max, min(d_goal / goal_dist_scale, 3), angle to goal / pi]
+   v / v_max, w / w_max, min(d_goal, goal_dist_clip) / goal_dist_scale, angle to goal / pi]
+(files exported before goal_dist_clip existed clip at 3 * goal_dist_scale, as their simulator did)
 and the policy reads the robot's last T states of the current goal (padding before the first).
 
 Module layout (mirrors ctsac_jax/networks.py; eval mode, so no dropout anywhere):
@@ -292,6 +293,8 @@ class ScanPolicy(nn.Module):
         self.max_range, self.v_max, self.w_max = (float(cfg["max_range"]), float(cfg["v_max"]),
                                                   float(cfg["w_max"]))
         self.goal_dist_scale = float(cfg["goal_dist_scale"])
+        # Older files: the simulator clipped d / goal_dist_scale at 3.
+        self.goal_dist_clip = float(cfg.get("goal_dist_clip", 3.0 * self.goal_dist_scale))
         edges = segment_edges(d, cfg["segmentation"])
         # float64, as envs.lidar assigns the simulated beams (numpy float64): same segment
         # for every angle, including those within float32 rounding of an edge.
@@ -334,9 +337,9 @@ class ScanPolicy(nn.Module):
         v_c = min(max(v, 0.0), self.v_max)
         w_c = min(max(w, -self.w_max), self.w_max)
         ang = (goal_angle + math.pi) % (2 * math.pi) - math.pi  # [-pi, pi), robot.wrap_angle
-        tail = torch.tensor([v_c, w_c, goal_dist, ang], dtype=torch.float32,
-                            device=r.device) * self.inv_tail
-        tail = torch.cat([tail[:2], torch.clamp(tail[2:3], max=3.0), tail[3:]])
+        tail = torch.tensor([v_c, w_c, goal_dist, ang], dtype=torch.float32, device=r.device)
+        tail = torch.cat([tail[:2], torch.clamp(tail[2:3], max=self.goal_dist_clip),
+                          tail[3:]]) * self.inv_tail
         return torch.cat([mins * self.inv_max_range, tail])
 
     @torch.jit.export

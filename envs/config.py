@@ -49,7 +49,13 @@ class EnvConfig:
     goal_radius: float = 0.4  # SPEC: 0.35-0.45 m
     max_steps: Tuple[int, ...] = (300, 450, 500, 600, 700, 900)  # per level, original code
     eval_max_steps: int = 1000  # paper IV-A
-    goal_dist_scale: float = 10.0  # (ours) observation: d_t / goal_dist_scale, clipped to 3
+    # (ours) Observation of the goal distance: min(d_t, goal_dist_clip) / goal_dist_scale, in
+    # [0, 1]. Levels 4-6 draw start-goal pairs up to 22 m and about 25 m apart (envs/worlds.py),
+    # 5% of levels 5-6's beyond the clip, so every value the observation can take, for any goal
+    # in a 20 x 20 m world (28.3 m diagonal) or a farther one elsewhere, is one that training
+    # shows. Until ccf13c3: d_t / 10, clipped at 3, of which training saw at most 1.8.
+    goal_dist_scale: float = 23.0
+    goal_dist_clip: float = 23.0  # m
 
     # Reward, eq. 2-7. The paper writes +lambda4*r2; we subtract it (SPEC 1).
     lambda1: float = 120.0  # goal
@@ -174,6 +180,7 @@ def validate(cfg: EnvConfig) -> EnvConfig:
          "must list six positive episode lengths, one per level")
     need(cfg.eval_max_steps > 0, "eval_max_steps", "must be positive")
     need(cfg.goal_dist_scale > 0, "goal_dist_scale", "must be positive")
+    need(cfg.goal_dist_clip > 0, "goal_dist_clip", "must be positive")
     need(cfg.turn_threshold >= 0, "turn_threshold", "must be >= 0")
     for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7"):
         need(getattr(cfg, lam) >= 0, lam, "reward weights are magnitudes and must be >= 0")

@@ -6,7 +6,7 @@ One robot per call; `jax.vmap` runs many. The world bank is an explicit argument
 
 Observation (size d + 4), the normalisation the exported policy must repeat on real scans:
   [segment minima / max_range (d values, in segment order of envs.lidar),
-   v / v_max, w / w_max, min(d_goal / goal_dist_scale, 3), angle to goal / pi]
+   v / v_max, w / w_max, min(d_goal, goal_dist_clip) / goal_dist_scale, angle to goal / pi]
 The angle to the goal is in the robot frame, counter-clockwise positive, in [-1, 1).
 
 Auto-reset: when an episode ends (goal, collision or time-out) the returned state is a fresh
@@ -235,7 +235,8 @@ class NavEnv(_BraxEnv):
         dist = jnp.linalg.norm(rel)
         angle = robot_mod.wrap_angle(jnp.arctan2(rel[1], rel[0]) - s.robot.theta)
         tail = jnp.stack([s.robot.v / cfg.v_max, s.robot.w / cfg.w_max,
-                          jnp.minimum(dist / cfg.goal_dist_scale, 3.0), angle / jnp.pi])
+                          jnp.minimum(dist, cfg.goal_dist_clip) / cfg.goal_dist_scale,
+                          angle / jnp.pi])
         return jnp.concatenate([segs, tail])
 
     def _observe_new(self, bank, s: NavState, key):

@@ -114,3 +114,13 @@ def reward(cfg, reached, collided, w, d_goal, min_range, hist, pos):
     rp = sum(1 for h in hist if abs(pos[0] - h[0]) + abs(pos[1] - h[1]) < cfg.wander_delta)
     return (-cfg.lambda3 * r1 - cfg.lambda4 * r2 - cfg.lambda5 * r3 - cfg.lambda6 * rp
             - cfg.lambda7)
+
+
+def goal_features(cfg, pos, theta, goal):
+    """The observation's goal part: [distance, angle] as NavEnv normalises them (the distance
+    capped at goal_dist_clip metres, over goal_dist_scale; the angle in the robot frame,
+    counter-clockwise, over pi, in [-1, 1))."""
+    dx, dy = goal[0] - pos[0], goal[1] - pos[1]
+    d = math.hypot(dx, dy)
+    a = (math.atan2(dy, dx) - theta + math.pi) % (2 * math.pi) - math.pi
+    return min(d, cfg.goal_dist_clip) / cfg.goal_dist_scale, a / math.pi

@@ -54,7 +54,7 @@ OUT_OF_RANGE = {
     "env.raycast_unroll": ["-1"], "env.n_segments": ["30", "4"],
     "env.segmentation": ["radial"], "env.goal_radius": ["0"],
     "env.max_steps": ["300", "300,450,500,600,700,0"], "env.eval_max_steps": ["0"],
-    "env.goal_dist_scale": ["0"], "env.turn_threshold": ["-0.5"], "env.wander_delta": ["-1"],
+    "env.goal_dist_scale": ["0"], "env.goal_dist_clip": ["0", "-5"], "env.turn_threshold": ["-0.5"], "env.wander_delta": ["-1"],
     "env.wander_stride": ["0"], "env.wander_window": ["0"], "env.wander_min_age": ["-1"],
     "env.n_dynamic": ["-1", "33"], "env.dynamic_radius": ["0.3,0.2", "0,0.1", "1"],
     "env.dynamic_speed": ["-1,1", "0,6"], "env.dynamic_appear_steps": ["0"],

@@ -117,7 +117,10 @@ def agents():
 def rollout():
     """States, raw scans and poses of 4 robots for 36 steps (episodes cut every 13 steps, so
     histories cross episode boundaries)."""
-    cfg = EnvConfig(worlds_per_level=1, pairs_per_world=8, **NO_REALISM)
+    return simulate(EnvConfig(worlds_per_level=1, pairs_per_world=8, **NO_REALISM))
+
+
+def simulate(cfg):
     bank = build_bank(jax.random.PRNGKey(0), cfg, levels=(0,))  # one level keeps it fast
     env = NavEnv(cfg, bank, episode_steps=13)
     N, S = 4, 36
@@ -304,7 +307,35 @@ def _mlp():
 
 def test_state_vector_matches_the_environment(rollout):
     """NavPolicy's state from the raw scan (beams shuffled) and the pose equals state.obs."""
-    cfg, rec = rollout
+    assert_states_match(*rollout)
+
+
+def test_state_vector_matches_the_environment_across_the_goal_distance_clip():
+    """A goal-distance clip (3 m) and scale (2 m) that level 1's goals (1.5-5 m) cross, so
+    that the exporter's copy of them is checked on both sides, as in a 20 m world with goals
+    beyond the default 23 m clip."""
+    cfg, rec = simulate(EnvConfig(worlds_per_level=1, pairs_per_world=8, goal_dist_clip=3.0,
+                                  goal_dist_scale=2.0, **NO_REALISM))
+    dist = rec["obs"][..., cfg.n_segments + 2]
+    assert (dist == np.float32(1.5)).any() and (dist < 1.4).any()
+    assert_states_match(cfg, rec)
+
+
+def test_policy_files_without_a_clip_keep_the_old_observation():
+    """Files exported before env.goal_dist_clip existed: their simulator read
+    min(d / goal_dist_scale, 3), and so does their policy."""
+    agent_cfg, params = _mlp()
+    cfg = ex.policy_config(agent_cfg, EnvConfig(goal_dist_scale=10.0))
+    del cfg["goal_dist_clip"]
+    mod = tp.ScanPolicy(cfg)
+    ranges, angles = torch.full((360,), 5.0), torch.as_tensor(lidar.beam_angles(360))
+    for d, want in ((12.0, 1.2), (29.0, 2.9), (40.0, 3.0)):
+        assert float(mod.state(ranges, angles, 0.0, 0.0, d, 0.0)[-2]) == pytest.approx(want, abs=1e-6)
+    new = tp.ScanPolicy(ex.policy_config(agent_cfg, EnvConfig()))
+    assert float(new.state(ranges, angles, 0.0, 0.0, 40.0, 0.0)[-2]) == 1.0
+
+
+def assert_states_match(cfg, rec):
     pol = ex.build_torch_policy_from_jax(*_mlp(), cfg)
     angles = lidar.beam_angles(cfg.n_beams)
     rng = np.random.default_rng(0)
