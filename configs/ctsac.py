@@ -9,7 +9,10 @@ from envs.config import EnvConfig
 def get_config() -> Config:
     return Config(
         name="ctsac",
-        env=EnvConfig(worlds_per_level=64),  # (ours) 384 training worlds in the bank
+        # (ours) 384 training worlds in the bank; the paper's reward (eq. 2-7): no progress
+        # term. Start-goal distances and the goal-distance observation are ours (envs/worlds.py
+        # LEVELS, EnvConfig.goal_dist_scale and goal_dist_clip): the paper gives neither.
+        env=EnvConfig(worlds_per_level=64, lambda_progress=0.0),
         agent=AgentConfig(
             network="transformer", history=10, embed=1024, heads=8, enc_layers=2, dec_layers=2,
             ff_mult=4, dropout=0.1,

@@ -9,6 +9,9 @@ massively parallel off-policy learners share and that measured best here (docs/B
   windows a batch, 4 updates per iteration (replay ratio 16, paper: 256 x 1 per 2 iterations);
 - temperature (ours): learned, from 0.1 (eq. 8's alpha0 = 1 keeps the policy near uniform);
 - reward (ours): lambda4 = 2 (the paper's 0.2 leaves the goal pull too weak to learn quickly);
+  and a progress term, 5 per metre of goal distance gained in a step (envs/reward.py): r2 is
+  flat beyond 10 m, and goals now lie up to 26 m away (a GPU probe with 5 per metre reached
+  stage 6 where the same run without it stalled at stage 3: ../shared/gpu_runs/README.md);
 - no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B.
 """
 
@@ -21,7 +24,7 @@ def get_config():
     c = compact()
     return c.replace(
         name="ctsac_gpu",
-        env=dataclasses.replace(c.env, lambda4=2.0, worlds_per_level=32),
+        env=dataclasses.replace(c.env, lambda4=2.0, lambda_progress=5.0, worlds_per_level=32),
         agent=dataclasses.replace(
             c.agent, embed=128, heads=8, enc_layers=2, dec_layers=2, history=10, dropout=0.0,
             critic_network="history_mlp", critic_hidden=(512, 512), batch_size=4096, lr=5e-4,

@@ -2,9 +2,9 @@
 
 Trains several agents side by side in one compiled program: `jax.vmap` over the seeds and over
 the settings that change no shape (sweepable: agent.lr, agent.tau, agent.gamma,
-agent.reward_scale, agent.alpha0, agent.target_entropy, env.lambda1 ... env.lambda7). A value
-list `a,b,c` makes an axis; the agents are every combination of the axes times the K seeds
-(train.seed, train.seed + 1, ...). Plain `section.field=value` overrides set the base config.
+agent.reward_scale, agent.alpha0, agent.target_entropy, env.lambda1 ... env.lambda7,
+env.lambda_progress). A value list `a,b,c` makes an axis; the agents are every combination of
+the axes times the K seeds (train.seed, train.seed + 1, ...). Plain `section.field=value` overrides set the base config.
 All agents share the world bank of the base seed, so agent i is the same agent that
 `python -m ctsac_jax.train` would train with its settings and that bank (tested).
 
@@ -28,7 +28,8 @@ from ctsac_jax import config as config_mod
 from ctsac_jax.config import Config, ConfigError
 
 SWEEPABLE = ("agent.lr", "agent.tau", "agent.gamma", "agent.reward_scale", "agent.alpha0",
-             "agent.target_entropy") + tuple(f"env.lambda{i}" for i in range(1, 8))
+             "agent.target_entropy") + tuple(f"env.lambda{i}" for i in range(1, 8)) + (
+                 "env.lambda_progress",)
 
 
 def parse_axes(overrides):

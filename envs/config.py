@@ -65,6 +65,9 @@ class EnvConfig:
     lambda5: float = 0.5  # (ours; the original code's value is not given) obstacle proximity
     lambda6: float = 0.2  # wandering r_p
     lambda7: float = 0.2  # step
+    # (ours) progress: lambda_progress * (metres of goal distance gained in the step), on
+    # non-terminal steps (envs/reward.py). 0 = the paper's reward.
+    lambda_progress: float = 0.0
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
     # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,
@@ -182,7 +185,8 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.goal_dist_scale > 0, "goal_dist_scale", "must be positive")
     need(cfg.goal_dist_clip > 0, "goal_dist_clip", "must be positive")
     need(cfg.turn_threshold >= 0, "turn_threshold", "must be >= 0")
-    for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7"):
+    for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7",
+                "lambda_progress"):
         need(getattr(cfg, lam) >= 0, lam, "reward weights are magnitudes and must be >= 0")
     need(cfg.wander_delta >= 0, "wander_delta", "must be >= 0")
     need(cfg.wander_stride >= 1, "wander_stride", "must be >= 1")

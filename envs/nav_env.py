@@ -316,7 +316,9 @@ class NavEnv(_BraxEnv):
         clean, noisy = self._scan(bank, nxt_s, k_noise)
         # On a time-out the new pose is not scanned: r3 uses the last scan of the episode.
         min_l = jnp.where(done, s.min_range, clean.min())
-        rew, terms = reward_mod.reward(cfg, reached, collided, rb.w, d_goal, min_l, r_p, lam)
+        d_prev = jnp.linalg.norm(s.goal - s.robot.pos)
+        rew, terms = reward_mod.reward(cfg, reached, collided, rb.w, d_goal, min_l, r_p, lam,
+                                       d_prev)
         obs_now = self._features(nxt_s, noisy)
         pushed = jnp.concatenate([obs_now[None], nxt_s.obs_buf[:-1]])
         started = done if auto_reset else jnp.zeros((), bool)

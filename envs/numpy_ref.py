@@ -103,7 +103,10 @@ def unicycle(x, y, th, v, w, v_cmd, w_cmd, cfg, lag_tau=0.0, slip=0.0):
     return x + ve * dt * math.cos(mid), y + ve * dt * math.sin(mid), th, v, w
 
 
-def reward(cfg, reached, collided, w, d_goal, min_range, hist, pos):
+def reward(cfg, reached, collided, w, d_goal, min_range, hist, pos, d_prev=None):
+    """One step's reward: eq. 2-7 (-lambda4 * r2, as the paper's text and the original code), and
+    our progress term, lambda_progress x the metres of goal distance gained since d_prev, on
+    non-terminal steps (d_prev None: no progress)."""
     if reached:
         return cfg.lambda1
     if collided:
@@ -112,8 +115,9 @@ def reward(cfg, reached, collided, w, d_goal, min_range, hist, pos):
     r2 = d_goal / 10.0 if d_goal < 10.0 else 1.0
     r3 = 1.0 - min_range if min_range < 1.0 else 0.0
     rp = sum(1 for h in hist if abs(pos[0] - h[0]) + abs(pos[1] - h[1]) < cfg.wander_delta)
+    progress = 0.0 if d_prev is None else d_prev - d_goal
     return (-cfg.lambda3 * r1 - cfg.lambda4 * r2 - cfg.lambda5 * r3 - cfg.lambda6 * rp
-            - cfg.lambda7)
+            - cfg.lambda7 + cfg.lambda_progress * progress)
 
 
 def goal_features(cfg, pos, theta, goal):

@@ -1,6 +1,15 @@
-"""The seven-part reward of eq. 2-7. The paper's eq. 2 writes +lambda4*r2, which would reward
-being far from the goal; its text says the term pulls towards the goal, and the original code
-subtracts it, as we do."""
+"""The seven-part reward of eq. 2-7, and one term of ours. The paper's eq. 2 writes +lambda4*r2,
+which would reward being far from the goal; its text says the term pulls towards the goal, and
+the original code subtracts it, as we do.
+
+Progress (ours, off in the paper's configs: lambda_progress = 0): lambda_progress * (d_prev -
+d_now), the metres of goal distance gained in the step, on non-terminal steps. r2 (eq. 4) is
+flat beyond 10 m, so far from the goal only this term says which way is better. It is the
+potential-based shaping F = gamma * phi(s') - phi(s) with phi = -lambda_progress * d at
+gamma = 1: an episode's terms sum to lambda_progress * (d_start - d_end) whatever the path.
+At gamma < 1 it differs from F by -(1 - gamma) * lambda_progress * d_now, a further pull of r2's
+sign. It is 0 on terminal steps: reaching the goal pays lambda1 alone, and a collision far from
+the goal pays nothing back (F with phi(terminal) = 0 would pay lambda_progress * d_prev)."""
 
 from __future__ import annotations
 
@@ -8,10 +17,11 @@ import jax.numpy as jnp
 
 from envs.config import EnvConfig
 
-TERMS = ("goal", "collision", "turn", "goal_proximity", "obstacle", "wander", "step")
+TERMS = ("goal", "collision", "turn", "goal_proximity", "obstacle", "wander", "step", "progress")
 
 
-WEIGHTS = ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7")
+WEIGHTS = ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7",
+           "lambda_progress")
 
 
 def weights(cfg: EnvConfig) -> dict:
@@ -38,9 +48,11 @@ def wander_store(hist, hist_t, n_stored, pos, t, stride):
             jnp.where(store, hist_t.at[slot].set(t), hist_t), n_stored + store.astype(jnp.int32))
 
 
-def reward(cfg: EnvConfig, reached, collided, w, d_goal, min_range, r_p, lam: dict | None = None):
+def reward(cfg: EnvConfig, reached, collided, w, d_goal, min_range, r_p, lam: dict | None = None,
+           d_prev=None):
     """Total reward and each term as it entered the total (shaping terms are 0 on a terminal).
-    `lam` overrides the config's weights (a dict from weights(), possibly traced)."""
+    `lam` overrides the config's weights (a dict from weights(), possibly traced); d_prev is
+    the goal distance before the step (None: as d_goal, no progress)."""
     lam = weights(cfg) if lam is None else lam
     shaping = ~(reached | collided)
     z = jnp.zeros_like(d_goal)
@@ -54,5 +66,7 @@ def reward(cfg: EnvConfig, reached, collided, w, d_goal, min_range, r_p, lam: di
                               z),
         "wander": jnp.where(shaping, -lam["lambda6"] * r_p, z),
         "step": jnp.where(shaping, -lam["lambda7"], z),
+        "progress": jnp.where(shaping, lam["lambda_progress"] * (
+            (d_goal if d_prev is None else d_prev) - d_goal), z),
     }
     return sum(terms.values()), terms

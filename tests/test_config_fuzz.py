@@ -61,7 +61,7 @@ OUT_OF_RANGE = {
     "env.range_noise_std": ["0,2", "-1,0"], "env.beam_dropout": ["0,1.5"],
     "env.obs_delay": ["2,1", "0,51", "1"], "env.action_delay": ["-1,0"],
     "env.velocity_lag": ["0,11"], "env.slip": ["0,0.95"],
-    **{f"env.lambda{i}": ["-1"] for i in range(1, 8)},
+    **{f"env.lambda{i}": ["-1"] for i in range(1, 8)}, "env.lambda_progress": ["-1"],
 }
 NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",

@@ -52,7 +52,7 @@ def test_observation_normalised(fns, env):
         o = np.asarray(st.obs)
         assert np.all((o[:, :d] >= 0) & (o[:, :d] <= 1))
         assert np.all((o[:, d] >= 0) & (o[:, d] <= 1)) and np.all(np.abs(o[:, d + 1]) <= 1)
-        assert np.all((o[:, d + 2] >= 0) & (o[:, d + 2] <= 3)) and np.all(np.abs(o[:, d + 3]) <= 1)
+        assert np.all((o[:, d + 2] >= 0) & (o[:, d + 2] <= 1)) and np.all(np.abs(o[:, d + 3]) <= 1)
 
 
 def test_never_inside_an_obstacle_without_the_episode_ending(cfg, bank, fns):
@@ -231,3 +231,50 @@ def test_wandering_penalty_matches_numpy_over_a_900_step_episode(cfg, bank, wind
     np.testing.assert_allclose(got, ref, atol=1e-4)
     assert ref[330:360].max() > 0, "the stall is counted"
     assert ref[:20].max() == 0 and ref.max() >= 5, "loops revisit, the first steps do not"
+
+
+def _xy(robot):
+    return np.stack([np.asarray(robot.x, float), np.asarray(robot.y, float)], -1)
+
+
+def test_progress_term_and_goal_observation_match_numpy(cfg, bank):
+    """60 auto-resetting steps of 32 robots over all six levels, with the progress term on and
+    a goal-distance clip (4 m) and scale (3 m) that goals of every level cross: each step's
+    progress term is lambda_progress x (distance before - distance after) of the episode that
+    stepped (0 on its terminal step), and the observation's goal distance and angle are
+    envs.numpy_ref.goal_features of the new state."""
+    c = cfg.replace(lambda_progress=5.0, goal_dist_clip=4.0, goal_dist_scale=3.0,
+                    obs_delay=(0, 0), action_delay=(0, 0))
+    env = NavEnv(c, bank)
+    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    st = reset(jax.random.split(jax.random.PRNGKey(21), N))
+    d = c.n_segments
+    seen_far = seen_terminal = 0
+    for t in range(60):
+        ps = st.pipeline_state
+        before = np.hypot(*(np.asarray(ps.goal, float) - _xy(ps.robot)).T)
+        act = jax.random.uniform(jax.random.PRNGKey(100 + t), (N, 2), minval=-1, maxval=1)
+        nxt = step(st, act.at[:, 0].set(0.8))
+        done = np.asarray(nxt.done) > 0
+        ended = done & (np.asarray(nxt.metrics["timeout"]) == 0)  # goal or collision
+        # Where the episode went on, the new pose is the stepped one; at an end, the end pose
+        # is gone (auto-reset), so only the term's zero is checked there.
+        after = np.hypot(*(np.asarray(nxt.pipeline_state.goal, float)
+                           - _xy(nxt.pipeline_state.robot)).T)
+        prog = np.asarray(nxt.metrics["progress"])
+        np.testing.assert_allclose(prog[~done], 5.0 * (before - after)[~done], atol=2e-5)
+        assert np.all(prog[ended] == 0.0)
+        seen_terminal += ended.sum()
+        nps = nxt.pipeline_state
+        ref = np.array([numpy_ref.goal_features(c, _xy(nps.robot)[i],
+                                                float(nps.robot.theta[i]),
+                                                np.asarray(nps.goal[i], float))
+                        for i in range(N)])
+        got = np.asarray(nxt.obs)[:, d + 2:d + 4]
+        np.testing.assert_allclose(got[:, 0], ref[:, 0], atol=2e-6)
+        ang_err = np.abs(got[:, 1] - ref[:, 1])
+        assert np.all(np.minimum(ang_err, 2 - ang_err) < 2e-6)  # [-1, 1) wraps at -1
+        seen_far += (got[:, 0] == np.float32(4.0 / 3.0)).sum()
+        st = nxt
+    assert seen_far > 0 and (np.asarray(st.obs)[:, d + 2] < 4.0 / 3.0).any()
+    assert seen_terminal > 0

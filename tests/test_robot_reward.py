@@ -104,12 +104,16 @@ def test_reward_equals_the_papers_equations():
     pos[:60] = 0.0
     hist[:60, :3] = [[0.4, 0.0], [0.2, 0.2], [np.nextafter(np.float32(0.4), 0), 0.0]]
     n_stored = np.where(np.arange(n) < 60, W, rng.integers(0, W + 1, n))
+    # The distance before the step: the paper's reward ignores it (lambda_progress = 0).
+    d_prev = (d + rng.uniform(-0.1, 0.1, n)).astype(np.float32)
+    assert cfg.lambda_progress == 0.0
 
-    def ours(g, c, w_, d_, m, p, h, k):
+    def ours(g, c, w_, d_, m, p, h, k, dp):
         r_p = reward.wander_count(p, h, jnp.zeros(W, jnp.int32), k, 0, cfg.wander_delta, 0)
-        return reward.reward(cfg, g, c, w_, d_, m, r_p)[0]
+        return reward.reward(cfg, g, c, w_, d_, m, r_p, d_prev=dp)[0]
 
-    got = np.asarray(jax.jit(jax.vmap(ours))(goal, coll, w, d, min_l, pos, hist, n_stored))
+    got = np.asarray(jax.jit(jax.vmap(ours))(goal, coll, w, d, min_l, pos, hist, n_stored,
+                                             d_prev))
     ref = [_paper_reward(cfg, goal[i], coll[i], float(w[i]), float(d[i]), float(min_l[i]),
                          pos[i].astype(float), hist[i, :n_stored[i]].astype(float))
            for i in range(n)]
@@ -133,3 +137,60 @@ def test_wander_count_uses_manhattan_valid_and_old_enough_entries():
     assert count(1, 100, 20) == 1.0
     assert count(4, 30, 20) == 2.0 and count(4, 29, 20) == 1.0  # stored at 10: 20 steps ago
     assert count(9, 100, 0) == 2.0  # a full ring: every slot is valid
+
+
+def test_progress_term_against_numpy():
+    """Our progress term (lambda_progress x metres gained, non-terminal steps only) and the
+    paper's terms beside it, against envs.numpy_ref.reward, on random steps whose distance
+    before the step lies up to 0.12 m either side of the distance after, at distances across
+    the arena (0-28 m: r2 is flat beyond 10 m, the progress term is not)."""
+    import jax
+
+    cfg = EnvConfig(lambda_progress=5.0, lambda4=2.0)
+    rng = np.random.default_rng(1)
+    n, W = 500, 8
+    goal, coll = rng.random(n) < 0.1, rng.random(n) < 0.1
+    w = rng.uniform(-1, 1, n)
+    d = rng.uniform(0, 28, n)
+    d_prev = np.maximum(d + rng.uniform(-0.12, 0.12, n), 0)
+    min_l = rng.uniform(0, 3, n)
+    pos = rng.uniform(0, 2, (n, 2))
+    hist = pos[:, None] + rng.uniform(-0.6, 0.6, (n, W, 2))
+    hist, pos, w, d, d_prev, min_l = (np.asarray(a, np.float32)
+                                      for a in (hist, pos, w, d, d_prev, min_l))
+
+    def ours(g, c, w_, d_, m, p, h, dp):
+        r_p = reward.wander_count(p, h, jnp.zeros(W, jnp.int32), W, 0, cfg.wander_delta, 0)
+        return reward.reward(cfg, g, c, w_, d_, m, r_p, d_prev=dp)
+
+    total, terms = jax.jit(jax.vmap(ours))(goal, coll, w, d, min_l, pos, hist, d_prev)
+    ref = [numpy_ref.reward(cfg, goal[i], coll[i], float(w[i]), float(d[i]), float(min_l[i]),
+                            hist[i].astype(float), pos[i].astype(float), float(d_prev[i]))
+           for i in range(n)]
+    np.testing.assert_allclose(np.asarray(total), ref, rtol=1e-5, atol=1e-5)
+    gained = np.where(goal | coll, 0.0, 5.0 * (d_prev.astype(float) - d))
+    np.testing.assert_allclose(np.asarray(terms["progress"]), gained, atol=1e-5)
+    far = (d > 10) & ~goal & ~coll
+    assert np.abs(np.asarray(terms["progress"])[far]).max() > 0.3  # a signal beyond 10 m
+    np.testing.assert_allclose(np.asarray(terms["goal_proximity"])[far], -cfg.lambda4)
+
+
+def test_progress_term_off_in_the_papers_config_on_in_the_gpu_default():
+    from ctsac_jax import config as C
+
+    assert C.load("ctsac").env.lambda_progress == 0.0
+    assert C.load("ctsac_gpu").env.lambda_progress == 5.0
+    _, t = _r(EnvConfig(), d=5.0)
+    assert t["progress"] == 0.0
+
+
+def test_progress_over_an_episode_telescopes():
+    """Summed over an episode's non-terminal steps the term is lambda_progress x (d_start -
+    d_end), whatever the path: potential-based at gamma = 1."""
+    cfg = EnvConfig(lambda_progress=5.0)
+    path = np.random.default_rng(2).uniform(0, 25, 40).astype(np.float32)
+    got = sum(float(reward.reward(cfg, jnp.array(False), jnp.array(False), jnp.float32(0.0),
+                                  jnp.float32(b), jnp.float32(3.0), jnp.float32(0.0),
+                                  d_prev=jnp.float32(a))[1]["progress"])
+              for a, b in zip(path[:-1], path[1:]))
+    assert math.isclose(got, 5.0 * (float(path[0]) - float(path[-1])), rel_tol=1e-4, abs_tol=1e-3)
