@@ -68,6 +68,16 @@ class CurriculumConfig:
     stop_rate: float = 0.95  # training ends above this on the last stage
     start_stage: int = 1
     clear_replay_on_switch: bool = False  # the original code clears; the review keeps old levels
+    # How "success above beta" is decided (curriculum.py, issue 17): "bound" tests each fresh,
+    # non-overlapping window once with an exact one-sided binomial test (the Clopper-Pearson
+    # lower bound above beta) at false_pass / (k (k + 1)) for the k-th window of the stage, so
+    # a stage at or below beta ever passes with probability <= false_pass, at any number of
+    # robots; "rate" is the original code's point estimate over the sliding window, tested
+    # every iteration (passes by chance with many robots; for comparison).
+    estimate: str = "bound"
+    false_pass: float = 0.01
+    # (ours) the window's episodes of the stage's newest level must pass on their own as well
+    newest_level: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,6 +215,17 @@ def validate(cfg: Config) -> Config:
     need(0 < c.stop_rate <= 1, "curriculum.stop_rate", "must lie in (0, 1]")
     need(1 <= c.start_stage <= cfg.env.n_levels, "curriculum.start_stage",
          f"must lie in [1, {cfg.env.n_levels}]")
+    need(c.estimate in ("bound", "rate"), "curriculum.estimate", "must be 'bound' or 'rate'")
+    need(0 < c.false_pass < 1, "curriculum.false_pass", "must lie in (0, 1)")
+    if c.estimate == "bound" and c.mode != "none":
+        # The first window of a stage passes at best with all its episodes successful, whose
+        # probability at success beta is beta^window; the test needs it <= false_pass / 2.
+        least = math.ceil(math.log(c.false_pass / 2) / math.log(c.beta)) if c.beta < 1 else 0
+        need(c.beta < 1 and c.beta ** c.window <= c.false_pass / 2, "curriculum.window",
+             f"with curriculum.estimate='bound' no window of this size can ever pass "
+             f"curriculum.beta={c.beta:g} at curriculum.false_pass={c.false_pass:g} (even all "
+             f"successes are too likely at beta); "
+             + (f"use at least {least} episodes" if c.beta < 1 else "beta must be below 1"))
     need(t.num_envs >= 1, "train.num_envs", "must be >= 1")
     need(t.update_every >= 1, "train.update_every", "must be >= 1")
     need(t.grad_steps >= 0, "train.grad_steps", "must be >= 0")
@@ -221,8 +242,6 @@ def validate(cfg: Config) -> Config:
          f"must hold at least agent.history + 2 = {a.history + 2} steps per robot "
          f"({t.num_envs} robots)")
     # Issue 11: values the checks above let through, and combinations of fields.
-    import math
-
     for sec in ("agent", "curriculum", "train"):
         for f in dataclasses.fields(getattr(cfg, sec)):
             v = getattr(getattr(cfg, sec), f.name)

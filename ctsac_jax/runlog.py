@@ -25,6 +25,12 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
                stage=int(st["stage"]), window_success_rate=float(st["success_rate"]),
                window_episodes=int(st["window"]), n_e=int(st["n_e"]),
                alpha_eq8=float(st["alpha_eq8"]), replay_rows=int(st["replay_rows"]))
+    if "tests" in st:  # the last window the curriculum tested (curriculum.estimate="bound")
+        rec.update({"curriculum/tests": int(st["tests"]),
+                    "curriculum/block_episodes": int(st["block_episodes"]),
+                    "curriculum/block_success": float(st["block_success"]),
+                    "curriculum/block_newest_episodes": int(st["block_newest_episodes"]),
+                    "curriculum/block_newest_success": float(st["block_newest_success"])})
     for k in loss_keys:
         rec[k] = float(st[k]) / n if float(st["n_updates"]) else None
     for k, v in st.items():

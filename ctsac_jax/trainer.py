@@ -154,7 +154,9 @@ class Trainer:
         roll = lambda h, x: jnp.concatenate([h[:, 1:], x[:, None]], 1)  # noqa: E731
         m = nxt.metrics
         success = m["success"] > 0
-        cur, switched = cur_mod.update(ts.cur, done, success, c.curriculum, self.L)
+        # m["level"]: the level of the episode that ended (the env resets after measuring it)
+        cur, switched = cur_mod.update(ts.cur, done, success, c.curriculum, self.L,
+                                       level=m["level"].astype(jnp.int32))
         probs = cur_mod.level_probs(cur, c.curriculum.mode, self.L)
         nxt = nxt.replace(info=dict(nxt.info, level_probs=jnp.broadcast_to(probs, (N, self.L))))
         if c.curriculum.clear_replay_on_switch:
@@ -233,6 +235,12 @@ class Trainer:
                   success_rate=cur_mod.success_rate(ts.cur), window=ts.cur.count.astype(
                       jnp.float32), finished=ts.cur.finished.astype(jnp.float32),
                   n_e=ts.cur.n_e.astype(jnp.float32),
+                  # the last window the curriculum tested (estimate="bound") and its newest level
+                  tests=ts.cur.tests.astype(jnp.float32),
+                  block_episodes=ts.cur.block_n.astype(jnp.float32),
+                  block_success=ts.cur.block_rate,
+                  block_newest_episodes=ts.cur.block_newest_n.astype(jnp.float32),
+                  block_newest_success=ts.cur.block_newest_rate,
                   alpha_eq8=cur_mod.temperature(ts.cur, ts.agent.hp["alpha0"],
                                                 self.cfg.agent.alpha_decay),
                   replay_rows=ts.replay.size.astype(jnp.float32),
