@@ -20,7 +20,12 @@ def get_config() -> Config:
             compute_dtype="bfloat16",  # (ours) matrix products in bf16 on the GPU
         ),
         curriculum=CurriculumConfig(mode="review", window=100, min_episodes=30, beta=0.8,
-                                    stop_rate=0.95),  # Algorithm 1 / eq. 9, original code
+                                    stop_rate=0.95,  # Algorithm 1 / eq. 9, original code
+                                    # (ours, issue 17) Algorithm 1's rule with a sound
+                                    # estimate: each fresh window of the stage's levels tested
+                                    # once, exact binomial test, <= 1% chance per stage that
+                                    # success at or below beta passes (curriculum.py)
+                                    estimate="bound", false_pass=0.01, newest_level=False),
         train=TrainConfig(
             num_envs=256,  # (ours) robots; acting costs a Transformer pass per robot and step
             replay_capacity=262_144,  # paper 1e5, scaled with the robots (ours)

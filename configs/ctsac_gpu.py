@@ -9,7 +9,10 @@ massively parallel off-policy learners share and that measured best here (docs/B
   windows a batch, 4 updates per iteration (replay ratio 16, paper: 256 x 1 per 2 iterations);
 - temperature (ours): learned, from 0.1 (eq. 8's alpha0 = 1 keeps the policy near uniform);
 - reward (ours): lambda4 = 2 (the paper's 0.2 leaves the goal pull too weak to learn quickly);
-- no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B.
+- no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B;
+- curriculum (ours, issue 17): windows of 1,024 episodes (one per robot), each tested once with
+  the exact binomial test of curriculum.py (false_pass 0.01, as configs/ctsac.py), and the
+  stage's newest level must pass that test on its own as well as the window of all its levels.
 """
 
 import dataclasses
@@ -27,6 +30,8 @@ def get_config():
             critic_network="history_mlp", critic_hidden=(512, 512), batch_size=4096, lr=5e-4,
             temperature="learned", alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
             compute_dtype="float32"),
+        curriculum=dataclasses.replace(c.curriculum, window=1024, estimate="bound",
+                                       false_pass=0.01, newest_level=True),  # (ours)
         train=dataclasses.replace(
             c.train, num_envs=1024, replay_capacity=1024 * 1000, update_every=1, grad_steps=4,
             learning_starts=1024 * 16, total_env_steps=500_000_000, max_minutes=10.0,
