@@ -12,7 +12,10 @@ massively parallel off-policy learners share and that measured best here (docs/B
   and a progress term, 5 per metre of goal distance gained in a step (envs/reward.py): r2 is
   flat beyond 10 m, and goals now lie up to 26 m away (a GPU probe with 5 per metre reached
   stage 6 where the same run without it stalled at stage 3: ../shared/gpu_runs/README.md);
-- no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B.
+- no dropout (ours), V target every update with tau 0.05 (ours); lr 5e-4 as III-B;
+- curriculum (ours, issue 17): windows of 1,024 episodes (one per robot), each tested once with
+  the exact binomial test of curriculum.py (false_pass 0.01, as configs/ctsac.py), and the
+  stage's newest level must pass that test on its own as well as the window of all its levels.
 """
 
 import dataclasses
@@ -30,6 +33,8 @@ def get_config():
             critic_network="history_mlp", critic_hidden=(512, 512), batch_size=4096, lr=5e-4,
             temperature="learned", alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
             compute_dtype="float32"),
+        curriculum=dataclasses.replace(c.curriculum, window=1024, estimate="bound",
+                                       false_pass=0.01, newest_level=True),  # (ours)
         train=dataclasses.replace(
             c.train, num_envs=1024, replay_capacity=1024 * 1000, update_every=1, grad_steps=4,
             learning_starts=1024 * 16, total_env_steps=500_000_000, max_minutes=10.0,
