@@ -1,0 +1,10 @@
+image: maze_0.pgm
+resolution: 0.1
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+# Held-out evaluation map (envs/heldout_maps.py): never train on it.
+family: maze
+start: [1.05, 1.05, -1.8]
+goal: [18.95, 18.95]

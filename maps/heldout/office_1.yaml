@@ -1,0 +1,10 @@
+image: office_1.pgm
+resolution: 0.05
+origin: [-10.0, -10.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+# Held-out evaluation map (envs/heldout_maps.py): never train on it.
+family: office
+start: [-8.8, -8.8, -2.72]
+goal: [8.8, 8.8]

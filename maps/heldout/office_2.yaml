@@ -1,0 +1,10 @@
+image: office_2.pgm
+resolution: 0.1
+origin: [-3.7, -15.25, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+# Held-out evaluation map (envs/heldout_maps.py): never train on it.
+family: office
+start: [15.1, -14.05, -2.92]
+goal: [-2.5, 3.55]
