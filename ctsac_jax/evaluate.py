@@ -4,6 +4,7 @@ at most 1000 steps a run, all runs of a world in one vmapped, jitted rollout.
 
     python -m ctsac_jax.evaluate RUN_DIR [RUN_DIR ...] [--planner rrt_star_dwa far]
         [--runs 100] [--max-steps 1000] [--map MAP.yaml --start X Y YAW --goal X Y] [--out DIR]
+        [--maps DIR_OR_SUITE]
         [--sim mjx [--friction 0.3,1.0] [--motor-limit 0.02,1.5]]
 
 Metrics per world and overall: success rate (SR), collision and time-out rates (Wilson 95% CIs),
@@ -12,6 +13,11 @@ success-rate-weighted exploration time SET = (mean time to goal of successful ru
 seconds (the paper does not define SET; lower is better, and it grows as SR falls). Outputs:
 results.json, results.md, sr_set.png (bars with CIs, as the paper's Fig. 7 d-f) and
 trajectories.png (each world with every method's runs drawn over it).
+
+--maps evaluates a suite of ROS maps instead of the test worlds, every map from its own start and
+goal (the held-out suite: `--maps maps/heldout`, written by envs/heldout_maps.py); results.md
+then has a row per map and method, and SR, collision and time-out rates per family and as the
+mean over all maps.
 
 --sim mjx adds a sim-to-sim check (ctsac_jax/sim2sim.py): each policy also runs in MuJoCo MJX
 physics (envs/mjx_env.py) at every floor friction x wheel motor torque limit (N m), from the same
@@ -308,6 +314,172 @@ def evaluate_run(run_dir: str, runs: int = 100, max_steps: int = 1000):
     return res
 
 
+# ---- map suites (--maps) -------------------------------------------------------------------
+def load_suite(path: str, cfg: EnvConfig):
+    """(entries, MapWorlds) of the suite at `path` (envs.maps.read_suite), each map with its
+    start and goal, under the policy's env config `cfg`. Raises MapError (one line)."""
+    from envs.maps import MapWorld, read_suite
+
+    entries = read_suite(path)
+    return entries, [MapWorld(e["yaml"], cfg, start=e["start"], goal=e["goal"]) for e in entries]
+
+
+def _concat_banks(banks):
+    from envs.worlds import stack_bank
+
+    keys = ("occ", "field", "pairs", "n_pairs", "spawn", "n_dynamic")
+    return stack_bank([{k: getattr(b, k) for k in keys} for b in banks],
+                      headings=np.concatenate([np.asarray(b.heading) for b in banks]))
+
+
+class _Recorder:
+    """A method whose runs' outcome arrays are kept (evaluate() returns only summaries)."""
+
+    def __init__(self, method):
+        self.method, self.name, self.outs = method, method.name, []
+        self.path = getattr(method, "path", "planner")
+
+    def run(self, env, bank, world, keys, max_steps):
+        out, tr = self.method.run(env, bank, world, keys, max_steps)
+        self.outs.append(out)
+        return out, tr
+
+
+def evaluate_suite(methods, entries, worlds, runs: int = 100, max_steps: int = 1000,
+                   seed: int = 0, progress=True):
+    """evaluate() on every map of a suite: maps whose env configs agree (same resolution and
+    size) share one bank, so that a policy's rollout compiles once per group; the runs of a
+    map use the keys of its index within its group. Returns (res, trajs): res as evaluate()'s
+    (one 'world' per map, 'overall' pooling every run) plus the suite's maps and families and,
+    per method, 'per_family' and 'mean_over_maps' (the mean of the maps' SR, collision and
+    time-out rates); trajs[(method, map index)] in each map's env frame."""
+    groups = {}
+    for i, mw in enumerate(worlds):
+        groups.setdefault(mw.cfg, []).append(i)
+    names = [e["name"] for e in entries]
+    per = {m.name: [None] * len(worlds) for m in methods}
+    outs = {m.name: [None] * len(worlds) for m in methods}
+    secs = {m.name: 0.0 for m in methods}
+    trajs = {}
+    for gcfg, idx in groups.items():
+        recs = [_Recorder(m) for m in methods]
+        bank = _concat_banks([worlds[i].bank for i in idx])
+        g, tr, _ = evaluate(recs, gcfg, runs, max_steps, seed, bank, [names[i] for i in idx],
+                            progress)
+        for m, rec in zip(methods, recs):
+            r = g["methods"][m.name]
+            secs[m.name] += r["seconds"]
+            for j, i in enumerate(idx):
+                per[m.name][i] = r["per_world"][j]
+                outs[m.name][i] = rec.outs[j]
+                trajs[(m.name, i)] = tr[(m.name, j)]
+    families = list(dict.fromkeys(e["family"] for e in entries))
+    res = dict(worlds=names, runs=runs, max_steps=max_steps, seed=seed, families=families,
+               maps=[dict(name=e["name"], family=e["family"], yaml=e["yaml"],
+                          start=list(e["start"]), goal=list(e["goal"]),
+                          resolution=w.cfg.cell_size) for e, w in zip(entries, worlds)],
+               methods={})
+    for m in methods:
+        rows = per[m.name]
+
+        def block(sel):
+            return dict(maps=len(sel), **{k: float(np.mean([rows[i][k]["value"] for i in sel]))
+                                          for k in ("SR", "collision_rate", "timeout_rate")})
+
+        fam = {f: block([i for i, e in enumerate(entries) if e["family"] == f])
+               for f in families}
+        res["methods"][m.name] = dict(per_world=rows, per_family=fam,
+                                      mean_over_maps=block(range(len(entries))),
+                                      overall=summarize(_pool(outs[m.name])),
+                                      seconds=round(secs[m.name], 1),
+                                      source=getattr(m, "path", "planner"))
+    return res, trajs
+
+
+def suite_markdown(res) -> str:
+    names = list(res["methods"])
+    lines = [f"{len(res['worlds'])} maps in {len(res['families'])} families, {res['runs']} runs "
+             f"per map from its start and goal, at most {res['max_steps']} steps (dt 0.1 s). "
+             f"Rates with Wilson 95% CIs; SET = mean time to goal of successful runs / SR (s).",
+             "", "| map | family | method | SR | collision | time-out | SET (s) | path (m) |",
+             "|" + "---|" * 8]
+    for i, mp in enumerate(res["maps"]):
+        for n in names:
+            r = res["methods"][n]["per_world"][i]
+            lines.append(f"| {mp['name']} | {mp['family']} | {n} | {_fmt(r['SR'])} | "
+                         f"{_fmt(r['collision_rate'])} | {_fmt(r['timeout_rate'])} | "
+                         f"{_fmt(r['SET_s'], 1)} | {_fmt(r['path_length_m'], 1)} |")
+    lines += ["", "Per family and over all maps (the mean of the maps' rates):", "",
+              "| family | maps | method | SR | collision | time-out |", "|" + "---|" * 6]
+    for f in res["families"] + [None]:
+        for n in names:
+            m = res["methods"][n]
+            b = m["mean_over_maps"] if f is None else m["per_family"][f]
+            label = "**all maps**" if f is None else f
+            lines.append(f"| {label} | {b['maps']} | {n} | {b['SR']:.2f} | "
+                         f"{b['collision_rate']:.2f} | {b['timeout_rate']:.2f} |")
+    lines += ["", "All runs pooled (95% Wilson CIs): " + "; ".join(
+        f"{n} SR {_fmt(res['methods'][n]['overall']['SR'])}" for n in names)]
+    return "\n".join(lines) + "\n"
+
+
+def plot_suite_trajectories(res, trajs, worlds, out: str, per_method: int = 10):
+    """Every map in its own frame (metres) with every method's runs drawn over it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(res["methods"])
+    W = len(worlds)
+    cols = min(W, 4)
+    rows = (W + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.7 * rows), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for w, mw in enumerate(worlds):
+        ax = axes[w // cols, w % cols]
+        S = mw.cfg.arena_size
+        ox, oy = mw.origin
+        ax.imshow(np.asarray(mw.bank.occ[0]), origin="lower", extent=[ox, ox + S, oy, oy + S],
+                  cmap="Greys", vmin=0, vmax=1.3, interpolation="nearest")
+        p = np.asarray(mw.bank.pairs[0, 0])
+        for j, n in enumerate(names):
+            tr, ok, col = trajs[(n, w)]
+            c = colors[j % len(colors)]
+            for i, t in enumerate(tr[:per_method]):
+                ax.plot(t[:, 0] + ox, t[:, 1] + oy, color=c, lw=0.8, alpha=0.7,
+                        label=n if i == 0 else None, ls="-" if ok[i] else ":")
+                if col[i]:
+                    ax.plot(t[-1, 0] + ox, t[-1, 1] + oy, "x", color=c, ms=4)
+        ax.plot(p[0] + ox, p[1] + oy, "o", color="tab:green", ms=6)
+        ax.plot(p[2] + ox, p[3] + oy, "*", color="gold", ms=11, markeredgecolor="k")
+        srs = ", ".join(f"{res['methods'][n]['per_world'][w]['SR']['value']:.2f}" for n in names)
+        ax.set_title(f"{res['worlds'][w][:30]} ({res['maps'][w]['family']}): SR {srs}",
+                     fontsize=7)
+        ax.set_xticks([]), ax.set_yticks([])
+        ax.set_xlim(ox, ox + S), ax.set_ylim(oy, oy + S)
+        if w == 0:
+            ax.legend(fontsize=6, loc="lower right")
+    for w in range(W, rows * cols):
+        axes[w // cols, w % cols].axis("off")
+    fig.suptitle("trajectories (solid: success, dotted: failure, x: collision)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def write_suite_outputs(res, trajs, worlds, out_dir: str):
+    """results.json, results.md, sr_set.png and trajectories.png of a suite evaluation."""
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, "results.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    with open(os.path.join(out_dir, "results.md"), "w") as f:
+        f.write(suite_markdown(res))
+    plot_bars(res, os.path.join(out_dir, "sr_set.png"))
+    plot_suite_trajectories(res, trajs, worlds, os.path.join(out_dir, "trajectories.png"))
+    return out_dir
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ctsac_jax.evaluate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -321,6 +493,10 @@ def main(argv=None):
     ap.add_argument("--map", default=None, help="evaluate on a ROS map_server YAML instead")
     ap.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
     ap.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"))
+    ap.add_argument("--maps", default=None, metavar="DIR_OR_SUITE",
+                    help="evaluate on every map of a suite, each from its own start and goal: "
+                         "a folder of map YAMLs with start/goal keys (maps/heldout), a folder "
+                         "with suite.json, or a suite JSON file (envs.maps.read_suite)")
     ap.add_argument("--out", default=None, help="output folder (default: eval-<time>)")
     ap.add_argument("--sim", default="kinematic", choices=("kinematic", "mjx"),
                     help="mjx: also run each policy in MuJoCo MJX physics (sim-to-sim check)")
@@ -338,6 +514,11 @@ def main(argv=None):
         ap.error("give at least one RUN_DIR or --planner")
     if a.runs < 1 or a.max_steps < 1:
         ap.error("--runs and --max-steps must be positive")
+    if a.maps is not None and (a.map or a.start or a.goal):
+        ap.error("--maps evaluates a suite, each map from its own start and goal: drop --map, "
+                 "--start and --goal")
+    if a.maps is not None and a.sim == "mjx":
+        ap.error("--sim mjx is not available with --maps")
     physics = None
     if a.sim == "mjx":
         from ctsac_jax import sim2sim
@@ -361,8 +542,10 @@ def main(argv=None):
         for m in methods[1:]:
             if hasattr(m, "cfg") and m.cfg.env.obs_size != cfg.obs_size:
                 raise PolicyLoadError(f"{m.path}: its observation differs from {methods[0].path}")
-        bank, names = None, None
-        if a.map:
+        bank, names, suite = None, None, None
+        if a.maps is not None:
+            suite = load_suite(a.maps, cfg)
+        elif a.map:
             mw = MapWorld(a.map, cfg, start=a.start, goal=a.goal)
             cfg, bank, names = mw.cfg, mw.bank, [os.path.basename(a.map)]
     except (PolicyLoadError, MapError) as e:
@@ -373,6 +556,14 @@ def main(argv=None):
         seen[m.name] = seen.get(m.name, 0) + 1
         if seen[m.name] > 1:
             m.name = f"{m.name}#{seen[m.name]}"
+    if suite is not None:
+        res, trajs = evaluate_suite(methods, *suite, a.runs, a.max_steps, a.seed)
+        res["suite"] = a.maps
+        out = write_suite_outputs(res, trajs, suite[1],
+                                  a.out or time.strftime("eval-%Y%m%d-%H%M%S"))
+        print(suite_markdown(res))
+        print(f"written: {out}/results.json, results.md, sr_set.png, trajectories.png")
+        return 0
     res, trajs, bank = evaluate(methods, cfg, a.runs, a.max_steps, a.seed, bank, names)
     files = "results.json, results.md, sr_set.png, trajectories.png"
     if physics is not None:

@@ -229,3 +229,85 @@ class MapWorld:
 
     def to_map(self, xy):
         return np.asarray(xy, float) + self.origin
+
+
+SUITE_FILE = "suite.json"
+MAX_SUITE_BYTES = 1 << 20
+
+
+def read_suite(path: str) -> list:
+    """The maps of an evaluation suite, in order: dicts of name, family, yaml (a path), start
+    (x, y, yaw) and goal (x, y), in each map's own frame.
+
+    `path` is a suite file (JSON: {"maps": [{"map": "a.yaml", "start": [x, y, yaw],
+    "goal": [x, y], "family": "office", "name": "a"}, ...]}, or the list alone; map paths are
+    relative to the file; family and name are optional), a folder holding suite.json, or a
+    folder of map YAMLs (*.yaml, *.yml) each with the extra keys `start` and `goal` (and
+    optionally `family`), as envs/heldout_maps.py writes them. Problems raise MapError with a
+    one-line message; the maps themselves are checked when they are loaded (MapWorld)."""
+    import json
+
+    if os.path.isdir(path) and os.path.isfile(os.path.join(path, SUITE_FILE)):
+        path = os.path.join(path, SUITE_FILE)
+    if os.path.isdir(path):
+        names = sorted(f for f in os.listdir(path) if f.lower().endswith((".yaml", ".yml")))
+        if not names:
+            raise MapError(f"map suite {path}: no map YAML (*.yaml) and no {SUITE_FILE} in it")
+        import yaml
+
+        raw = []
+        for f in names:
+            y = os.path.join(path, f)
+            _read_yaml(y)  # a map_server YAML at all, with one-line errors
+            with open(y, "rb") as fh:
+                meta = yaml.safe_load(fh)
+            if "start" not in meta or "goal" not in meta:
+                raise MapError(f"map {y}: no start and goal for the suite: add `start: [x, y, "
+                               f"yaw]` and `goal: [x, y]` to the YAML, or list the map in a "
+                               f"{SUITE_FILE}")
+            raw.append(dict(map=f, start=meta["start"], goal=meta["goal"],
+                            family=meta.get("family", "-")))
+        base = path
+    else:
+        if not os.path.isfile(path):
+            raise MapError(f"map suite not found: {path}")
+        if os.path.getsize(path) > MAX_SUITE_BYTES:
+            raise MapError(f"map suite {path}: {os.path.getsize(path):,} bytes; at most "
+                           f"{MAX_SUITE_BYTES:,} are read")
+        try:
+            with open(path, "rb") as fh:
+                doc = json.load(fh)
+        except Exception as e:  # JSONDecodeError, UnicodeDecodeError, RecursionError
+            raise MapError(f"map suite {path}: not valid JSON ({_first_line(e)})") from None
+        raw = doc.get("maps") if isinstance(doc, dict) else doc
+        if not isinstance(raw, list):
+            raise MapError(f"map suite {path}: expected a list of maps or {{\"maps\": [...]}}, "
+                           f"got {_short(doc)}")
+        if not raw:
+            raise MapError(f"map suite {path}: lists no maps")
+        base = os.path.dirname(os.path.abspath(path))
+    out, seen = [], set()
+    for i, e in enumerate(raw):
+        where = f"map suite {path}: entry {i + 1}"
+        if not isinstance(e, dict):
+            raise MapError(f"{where}: expected a mapping with 'map', 'start' and 'goal', got "
+                           f"{_short(e)}")
+        for field in ("map", "start", "goal"):
+            if field not in e:
+                raise MapError(f"{where}: missing field '{field}'")
+        if not isinstance(e["map"], str) or not e["map"].strip():
+            raise MapError(f"{where}: field 'map' must name a map YAML, got {_short(e['map'])}")
+        y = os.path.join(base, e["map"])
+        start = _point(e["start"], "start", y, (2, 3))
+        goal = _point(e["goal"], "goal", y, (2,))
+        name = e.get("name", os.path.splitext(os.path.basename(e["map"]))[0])
+        family = e.get("family", "-")
+        for field, v in (("name", name), ("family", family)):
+            if not isinstance(v, str) or not v.strip() or len(v) > 80:
+                raise MapError(f"{where}: field '{field}' must be a short text, got {_short(v)}")
+        if name in seen:
+            raise MapError(f"{where}: the name {name!r} is used twice")
+        seen.add(name)
+        out.append(dict(name=name, family=family, yaml=y, start=tuple(start.tolist()),
+                        goal=tuple(goal.tolist())))
+    return out
