@@ -144,6 +144,18 @@ def _two_maps(tmp_path):
     return str(tmp_path)
 
 
+def _three_maps(tmp_path):
+    """a and c share a bank (same size and resolution), b has its own; in 60 steps a and b
+    are reached, c is not (5.7 m away, facing away from the goal)."""
+    _room(tmp_path, "a", 0.1, size=6.0,
+          extra="family: office\nstart: [1.0, 1.0, 0.0]\ngoal: [2.5, 1.0]\n")
+    _room(tmp_path, "b", 0.05, origin=(-2.0, -2.0), size=6.0,
+          extra="family: maze\nstart: [1.0, -1.0, 1.57]\ngoal: [1.0, 1.0]\n")
+    _room(tmp_path, "c", 0.1, size=6.0,
+          extra="family: office\nstart: [1.0, 1.0, -2.36]\ngoal: [5.0, 5.0]\n")
+    return str(tmp_path)
+
+
 def test_read_suite_folder_and_file(tmp_path):
     d = _two_maps(tmp_path)
     got = read_suite(d)
@@ -159,28 +171,30 @@ def test_read_suite_folder_and_file(tmp_path):
 
 def test_evaluate_maps_with_a_planner_writes_the_per_map_table(tmp_path, capsys):
     out = str(tmp_path / "ev")
-    rc = E.main(["--planner", "far", "--maps", _two_maps(tmp_path),
-                 "--runs", "2", "--max-steps", "60", "--out", out])
+    rc = E.main(["--planner", "far", "--maps", _three_maps(tmp_path), "--runs", "2",
+                 "--max-steps", "60", "--out", out])
     assert rc == 0
     res = json.load(open(os.path.join(out, "results.json")))
-    assert res["worlds"] == ["a", "b"] and res["families"] == ["office", "maze"]
+    assert res["worlds"] == ["a", "b", "c"] and res["families"] == ["office", "maze"]
     far = res["methods"]["far"]
-    assert len(far["per_world"]) == 2 and far["overall"]["runs"] == 4
+    assert len(far["per_world"]) == 3 and far["overall"]["runs"] == 6
     for w in far["per_world"]:
         assert w["runs"] == 2
         assert abs(sum(w[k]["value"] for k in ("SR", "collision_rate", "timeout_rate")) - 1) < 1e-9
-    assert far["per_world"][0]["SR"]["value"] == 1.0  # 2.8 m in an empty room: reached
-    assert set(far["per_family"]) == {"office", "maze"}
-    srs = [w["SR"]["value"] for w in far["per_world"]]
-    assert far["per_family"]["office"]["SR"] == srs[0]
-    assert math.isclose(far["mean_over_maps"]["SR"], np.mean(srs))
-    assert math.isclose(far["overall"]["SR"]["value"], np.mean(srs))
+    assert [w["SR"]["value"] for w in far["per_world"]] == [1.0, 1.0, 0.0]
+    assert far["per_world"][2]["timeout_rate"]["value"] == 1.0
+    assert far["per_family"] == dict(
+        office=dict(maps=2, SR=0.5, collision_rate=0.0, timeout_rate=0.5),
+        maze=dict(maps=1, SR=1.0, collision_rate=0.0, timeout_rate=0.0))
+    assert math.isclose(far["mean_over_maps"]["SR"], 2 / 3) and far["mean_over_maps"]["maps"] == 3
+    assert math.isclose(far["overall"]["SR"]["value"], 2 / 3)
     md = open(os.path.join(out, "results.md")).read()
-    assert "| a | office | far |" in md and "| b | maze | far |" in md
-    assert "| **all maps** | 2 | far |" in md
+    for row in ("| a | office | far | 1.00", "| b | maze | far | 1.00", "| c | office | far | 0.00",
+                "| office | 2 | far | 0.50 | 0.00 | 0.50 |", "| **all maps** | 3 | far | 0.67 |"):
+        assert row in md, row
     for f in ("sr_set.png", "trajectories.png"):
         assert os.path.getsize(os.path.join(out, f)) > 0
-    assert "| office | 1 | far | 1.00 |" in capsys.readouterr().out  # the table is printed
+    assert "| **all maps** | 3 | far | 0.67 |" in capsys.readouterr().out  # printed as well
 
 
 @pytest.mark.slow
