@@ -4,7 +4,13 @@ checkpoint, so resuming is exact.
 
 orbax writes a step into a temporary folder and renames it when every item is written, so a
 process killed mid-save leaves only a temporary folder, which `latest()` does not list. The
-progress is an item of that same atomic step: a step is either complete or invisible."""
+progress is an item of that same atomic step: a step is either complete or invisible.
+
+A restore places every array where this host wants it (`sharding`: the trainer's shardings for a
+state, this host's first device for a policy), never on the devices the checkpoint names: a
+checkpoint written on a GPU, or split over N devices, restores on a CPU or on M devices. Where a
+step still cannot be read, CheckpointError says why in one line, with the devices it was
+written for (from its stored sharding metadata) and this host's."""
 
 from __future__ import annotations
 
@@ -12,7 +18,93 @@ import json
 import os
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
+
+
+class CheckpointError(ValueError):
+    """A checkpoint item that cannot be read here; the message is one line."""
+
+
+def one_device():
+    """This host's first device, as a sharding: where a policy (or a one-device state) goes."""
+    return jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
+def abstract(like, sharding=None):
+    """Restore targets: the shapes and dtypes of `like` (arrays or their abstract shapes), each
+    placed by `sharding` (a tree of shardings matching `like`, one sharding for every leaf, or
+    None: this host's first device). The shardings `like`'s leaves carry are not used: an
+    eval_shape tree has none, and orbax then falls back to the stored devices."""
+    if sharding is None:
+        sharding = one_device()
+    if isinstance(sharding, jax.sharding.Sharding):
+        sharding = jax.tree.map(lambda _: sharding, like)
+
+    def one(x, sh):
+        a = ocp.utils.to_shape_dtype_struct(x)
+        if not isinstance(a, jax.ShapeDtypeStruct):  # a Python scalar: restored as stored
+            return a
+        return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh)
+
+    return jax.tree.map(one, like, sharding)
+
+
+def _devices_of(sh) -> str | None:
+    """'cuda:0' or 'a 4-device mesh (ids 0-3)' for one stored ShardingMetadata."""
+    dev = getattr(sh, "device_str", None)
+    if dev is not None:
+        return str(dev).replace("TFRT_CPU_", "cpu:")
+    shape = getattr(sh, "shape", None)
+    if shape is None:
+        return None
+    n = int(np.prod(shape))
+    mesh = getattr(getattr(sh, "device_mesh", None), "mesh", None)
+    ids = sorted(getattr(d, "id", d) for d in np.ravel(np.asarray(mesh, dtype=object))) \
+        if mesh is not None else []
+    if ids and ids == list(range(ids[0], ids[0] + len(ids))):
+        where = f" (ids {ids[0]}-{ids[-1]})" if len(ids) > 1 else f" (id {ids[0]})"
+    elif ids:
+        where = f" (ids {', '.join(map(str, ids))})"
+    else:
+        where = ""
+    return f"a {n}-device mesh{where}"
+
+
+def written_for(item_dir: str) -> str | None:
+    """The devices an item's arrays were written for, read from its stored sharding metadata
+    without reading the arrays: 'cuda:0', 'a 4-device mesh (ids 0-3)', several joined by ' and
+    '; None where the metadata cannot be read."""
+    from etils import epath
+
+    try:
+        handler = ocp.StandardCheckpointHandler()
+        try:
+            tree = handler.metadata(epath.Path(item_dir))
+        finally:
+            handler.close()
+        tree = getattr(tree, "tree", tree)
+        found = []
+        for leaf in jax.tree.leaves(tree):
+            d = _devices_of(getattr(leaf, "sharding", None))
+            if d is not None and d not in found:
+                found.append(d)
+        return " and ".join(found) or None
+    except Exception:  # noqa: BLE001 - damaged metadata: the caller reports without it
+        return None
+
+
+def this_host() -> str:
+    """'1 device (cpu:0)', '4 devices (cpu:0, cpu:1, cpu:2, cpu:3)': what restores here."""
+    devs = [str(d).replace("TFRT_CPU_", "cpu:") for d in jax.local_devices()]
+    names = ", ".join(devs[:4]) + (", ..." if len(devs) > 4 else "")
+    return f"{len(devs)} device{'s' if len(devs) > 1 else ''} ({names})"
+
+
+def _first_line(e: Exception) -> str:
+    msg = str(e).strip().splitlines()
+    msg = msg[0].split(" See full TensorStore details")[0] if msg else type(e).__name__
+    return msg[:200]
 
 
 class Checkpointer:
@@ -49,28 +141,41 @@ class Checkpointer:
         path = os.path.join(self.dir, f"progress_{step}.json")
         return json.load(open(path)) if os.path.isfile(path) else None
 
-    def restore(self, like, step: int | None = None):
+    def _restore_item(self, step: int, name: str, like, sharding):
+        """One StandardSave item of a step, its arrays placed by `sharding` (see abstract)."""
+        item = os.path.join(self.dir, str(step), name)
+        if not os.path.exists(item):
+            raise FileNotFoundError(f"checkpoint {step} holds no {name} in {self.dir}")
+        try:
+            return self.mngr.restore(step, args=ocp.args.Composite(**{
+                name: ocp.args.StandardRestore(abstract(like, sharding))}))[name]
+        except Exception as e:  # orbax raises various errors for a foreign or damaged item
+            was = written_for(item)
+            raise CheckpointError(
+                f"checkpoint {step} {name} cannot be read here ({_first_line(e)}); it was "
+                f"written for {was or 'devices its metadata does not name'}, this host has "
+                f"{this_host()}") from None
+
+    def restore(self, like, step: int | None = None, sharding=None):
         """(state, progress, step) of `step`, or of the newest step that holds a state and its
-        progress."""
+        progress. like: the state or its abstract shape; sharding: where its arrays go (the
+        trainer's state_sharding(); None: this host's first device)."""
         steps = sorted(self.mngr.all_steps(), reverse=True) if step is None else [step]
         for s in steps:
             progress = self._progress(s)
             if progress is None:
                 continue
-            abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-            state = self.mngr.restore(s, args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(abstract)))["state"]
-            return state, progress, s
+            return self._restore_item(s, "state", like, sharding), progress, s
         what = "no checkpoint" if step is None else f"checkpoint {step} holds no"
         raise FileNotFoundError(f"{what} training state with its progress in {self.dir}")
 
-    def restore_policy(self, like, step: int | None = None):
+    def restore_policy(self, like, step: int | None = None, sharding=None):
+        """(policy item, step) of `step` (latest if None), on this host's first device unless
+        `sharding` says otherwise."""
         step = self.latest() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {self.dir}")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-        return self.mngr.restore(step, args=ocp.args.Composite(
-            policy=ocp.args.StandardRestore(abstract)))["policy"], step
+        return self._restore_item(step, "policy", like, sharding), step
 
     def close(self):
         self.mngr.close()

@@ -92,10 +92,11 @@ def _stored_shapes(ck, step):
 
 
 def load(path: str):
-    """(config, agent, actor params, step) of a trained run. The checkpoint's actor must have
-    the shapes the run's config.json implies (orbax would restore other shapes as stored)."""
+    """(config, agent, actor params, step) of a trained run, the actor on this host's first
+    device (whatever devices wrote it). The checkpoint's actor must have the shapes the run's
+    config.json implies (orbax would restore other shapes as stored)."""
     from ctsac_jax import config as config_mod
-    from ctsac_jax.checkpoint import Checkpointer
+    from ctsac_jax.checkpoint import CheckpointError, Checkpointer, one_device
     from ctsac_jax.trainer import make_agent
 
     run_dir, step = locate(path)
@@ -112,10 +113,11 @@ def load(path: str):
         msg = stored is not None and size_mismatch(want, stored, cfg.agent)
         if msg:
             raise PolicyLoadError(f"{path}: {msg}")
-        pol, step = ck.restore_policy(like, step)
+        # On this host's first device whatever devices wrote it (a GPU's, a mesh's).
+        pol, step = ck.restore_policy(like, step, sharding=one_device())
     except PolicyLoadError:
         raise
-    except FileNotFoundError as e:
+    except (FileNotFoundError, CheckpointError) as e:
         raise PolicyLoadError(f"{path}: {e}") from None
     except Exception as e:  # orbax raises various errors for a foreign or damaged checkpoint
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
