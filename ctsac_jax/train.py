@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from ctsac_jax import config as config_mod, parallel
-from ctsac_jax.checkpoint import Checkpointer
+from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
 
@@ -130,9 +130,9 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     ts = trainer.init(jax.random.PRNGKey(cfg.train.seed))
     progress = dict(chunks=0, elapsed_s=0.0, stage_times=[], refresh=0)
     if resume:
-        try:
-            ts, progress, step = ckpt.restore(ts)
-        except FileNotFoundError as e:
+        try:  # placed as this trainer places its state, whatever devices wrote it
+            ts, progress, step = ckpt.restore(ts, sharding=trainer.state_sharding())
+        except (FileNotFoundError, CheckpointError) as e:
             ckpt.close()
             raise SystemExit(f"error: --resume {run_dir}: {e}") from None
         truncate_metrics(os.path.join(log_dir, "metrics.jsonl"), progress["chunks"])

@@ -87,9 +87,15 @@ class Trainer:
         return bank if self.mesh is None else parallel.copy_to_all(bank, self.mesh)
 
     def state_sharding(self):
+        """Where the TrainState's arrays live: split over the mesh, or (no mesh) all on this
+        host's first device. A restored checkpoint is placed so, whatever devices wrote it."""
         if self._state_sh is None:
             shape = jax.eval_shape(self._init, jax.random.PRNGKey(0), self.bank, hyper(self.cfg))
-            self._state_sh = parallel.state_sharding(shape, self.mesh, self.N)
+            if self.mesh is None:
+                one = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+                self._state_sh = jax.tree.map(lambda _: one, shape)
+            else:
+                self._state_sh = parallel.state_sharding(shape, self.mesh, self.N)
         return self._state_sh
 
     # ---- state ----------------------------------------------------------------------------
