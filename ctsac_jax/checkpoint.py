@@ -50,43 +50,61 @@ def abstract(like, sharding=None):
     return jax.tree.map(one, like, sharding)
 
 
-def _devices_of(sh) -> str | None:
-    """'cuda:0' or 'a 4-device mesh (ids 0-3)' for one stored ShardingMetadata."""
-    dev = getattr(sh, "device_str", None)
-    if dev is not None:
-        return str(dev).replace("TFRT_CPU_", "cpu:")
-    shape = getattr(sh, "shape", None)
-    if shape is None:
+def _flat(x):
+    """The leaves of a nested list (a stored device mesh)."""
+    if isinstance(x, (list, tuple)):
+        return [y for z in x for y in _flat(z)]
+    return [x]
+
+
+def _describe(device_str=None, mesh_shape=None, ids=None) -> str | None:
+    """'cuda:0' for one device; 'a 4-device mesh (ids 0-3)' for a mesh."""
+    if device_str is not None:
+        return str(device_str).replace("TFRT_CPU_", "cpu:")
+    if mesh_shape is None:
         return None
-    n = int(np.prod(shape))
-    mesh = getattr(getattr(sh, "device_mesh", None), "mesh", None)
-    ids = sorted(getattr(d, "id", d) for d in np.ravel(np.asarray(mesh, dtype=object))) \
-        if mesh is not None else []
-    if ids and ids == list(range(ids[0], ids[0] + len(ids))):
-        where = f" (ids {ids[0]}-{ids[-1]})" if len(ids) > 1 else f" (id {ids[0]})"
+    ids = sorted(int(i) for i in ids or [])
+    if len(ids) > 1 and ids == list(range(ids[0], ids[0] + len(ids))):
+        where = f" (ids {ids[0]}-{ids[-1]})"
     elif ids:
-        where = f" (ids {', '.join(map(str, ids))})"
+        where = f" (id{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))})"
     else:
         where = ""
-    return f"a {n}-device mesh{where}"
+    return f"a {int(np.prod(mesh_shape))}-device mesh{where}"
+
+
+def _stored_shardings(item_dir: str):
+    """Descriptions of the shardings an item's arrays were saved with: from its `_sharding`
+    file (JSON, readable whatever else is damaged), else from orbax's metadata tree."""
+    path = os.path.join(item_dir, "_sharding")
+    if os.path.isfile(path):
+        for v in json.load(open(path)).values():
+            d = json.loads(v) if isinstance(v, str) else v
+            mesh = (d.get("device_mesh") or {}).get("mesh")
+            yield _describe(d.get("device_str"), d.get("shape"),
+                            [m["id"] for m in _flat(mesh)] if mesh else None)
+        return
+    from etils import epath
+
+    handler = ocp.StandardCheckpointHandler()
+    try:
+        tree = handler.metadata(epath.Path(os.path.abspath(item_dir)))
+    finally:
+        handler.close()
+    for leaf in jax.tree.leaves(getattr(tree, "tree", tree)):
+        sh = getattr(leaf, "sharding", None)
+        mesh = getattr(getattr(sh, "device_mesh", None), "mesh", None)
+        yield _describe(getattr(sh, "device_str", None), getattr(sh, "shape", None),
+                        [m.id for m in _flat(mesh)] if mesh else None)
 
 
 def written_for(item_dir: str) -> str | None:
     """The devices an item's arrays were written for, read from its stored sharding metadata
     without reading the arrays: 'cuda:0', 'a 4-device mesh (ids 0-3)', several joined by ' and
     '; None where the metadata cannot be read."""
-    from etils import epath
-
     try:
-        handler = ocp.StandardCheckpointHandler()
-        try:
-            tree = handler.metadata(epath.Path(item_dir))
-        finally:
-            handler.close()
-        tree = getattr(tree, "tree", tree)
         found = []
-        for leaf in jax.tree.leaves(tree):
-            d = _devices_of(getattr(leaf, "sharding", None))
+        for d in _stored_shardings(item_dir):
             if d is not None and d not in found:
                 found.append(d)
         return " and ".join(found) or None
