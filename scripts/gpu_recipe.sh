@@ -25,9 +25,23 @@ timeout ${BENCH_S:-90} python -m ctsac_jax.bench train --configs ${CONFIG:-ctsac
 step "update after: fused attention, flat AdamW"
 timeout ${BENCH_S:-90} python -m ctsac_jax.bench train --configs ${CONFIG:-ctsac_gpu}:${BATCH_AFTER:-1024,4096,16384} \
   --set agent.attention=fused agent.optimizer=flat --json "$OUT/bench_after.json" 2>&1 | quiet | tee -a "$LOG"
-step "sweep ($MIN min): $*"
-T_SWEEP=$(python -c "print(int($MIN*60+120))")
-timeout $T_SWEEP python -m ctsac_jax.sweep --config ${CONFIG:-ctsac_gpu} --minutes "$MIN" --out /tmp/sweep "$@" \
+# The sweep takes the faster update at batch 4,096 (same numerics, tests/test_update_numerics.py).
+FAST=$(python - "$OUT" <<'PY'
+import json, sys
+rows = []
+for f in ("bench_before.json", "bench_after.json"):
+    try:
+        rows += json.load(open(f"{sys.argv[1]}/{f}"))["updates"]
+    except Exception:
+        pass
+rows = [r for r in rows if r["batch"] == max(r["batch"] for r in rows if r["batch"] <= 4096)] if rows else []
+best = min(rows, key=lambda r: r["ms_per_update"]) if rows else dict(attention="fused", optimizer="flat")
+print(f"agent.attention={best['attention']} agent.optimizer={best['optimizer']}")
+PY
+)
+step "sweep ($MIN min): $FAST $*"
+T_SWEEP=${SWEEP_S:-$(python -c "print(int($MIN*60+120))")}
+timeout $T_SWEEP python -m ctsac_jax.sweep --config ${CONFIG:-ctsac_gpu} --minutes "$MIN" --out /tmp/sweep $FAST "$@" \
   2>&1 | quiet | tee -a "$LOG" | tail -25
 cp /tmp/sweep/sweep.json /tmp/sweep/curves.png "$OUT"/ 2>/dev/null
 AGENTS=$(ls -d /tmp/sweep/agent_* 2>/dev/null)
