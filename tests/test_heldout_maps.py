@@ -208,11 +208,12 @@ def test_evaluate_maps_with_an_untrained_policy(tmp_path):
     agent = make_agent(cfg, cfg.env.obs_size)
     run = write_run(tmp_path / "run", cfg, agent.init(jax.random.PRNGKey(0)).actor, step=1)
     out = str(tmp_path / "ev")
-    assert E.main([run, "--maps", _two_maps(tmp_path), "--runs", "2", "--max-steps", "15",
+    assert E.main([run, "--maps", _three_maps(tmp_path), "--runs", "2", "--max-steps", "15",
                    "--out", out]) == 0
     res = json.load(open(os.path.join(out, "results.json")))
     m = res["methods"]["smoke"]
-    assert [w["runs"] for w in m["per_world"]] == [2, 2] and m["mean_over_maps"]["maps"] == 2
+    assert [w["runs"] for w in m["per_world"]] == [2, 2, 2] and m["mean_over_maps"]["maps"] == 3
+    assert m["per_world"][2]["SR"]["value"] == 0.0  # 5.7 m in 15 steps: out of reach
 
 
 def _one_line_error(capsys, argv, needle):
