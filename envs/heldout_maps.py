@@ -28,9 +28,10 @@ through cells whose body clearance (envs.grid.body_clearance, the env's own lowe
 least env.robot_radius + env.clearance (0.55 m by default; doorways and corridors at least about
 1.2 m wide) joins start and goal (8-connected shortest path, ctsac_jax.planners.GridGraph), and
 that route is at most MAX_ROUTE m (40 m in mazes, 45 m otherwise), so that 1000 steps at 1 m/s
-leave room for detours into dead ends. Dead-end maps must also block the straight line from start to goal. A layout that fails is drawn again
-from the next sub-seed; everything is numpy.random.default_rng of fixed seeds, so the files are
-identical on every run (tests/test_heldout_maps.py checks it).
+leave room for detours into dead ends. Dead-end maps must also block the straight line from
+start to goal. A layout that fails is drawn again from the next sub-seed; everything comes from
+numpy.random.default_rng with fixed seeds, so the files are identical on every run
+(tests/test_heldout_maps.py checks it).
 """
 
 from __future__ import annotations
