@@ -103,6 +103,15 @@ class TrainConfig:
     bank_refresh_chunks: int = 0  # regenerate the world bank every k chunks, 0 = never
     eval_episodes: int = 0  # per test world at the end of training, 0 = skip
     devices: int = 0  # (ours) devices the robots are split over (parallel.py); 0 = all visible
+    # (ours, issue 17) Validation while training (ctsac_jax/validation.py): every val_every
+    # chunks (0 = never) the policy runs val_episodes times on each of val_worlds procedural
+    # worlds of levels 4-6 from their longest pairs (never training worlds) and on the six test
+    # worlds (for the record only), at most val_max_steps steps a run (0 = env.eval_max_steps);
+    # the policy best on validation success is kept in RUN/best.
+    val_every: int = 0
+    val_episodes: int = 4
+    val_worlds: int = 16
+    val_max_steps: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,6 +257,10 @@ def validate(cfg: Config) -> Config:
     need(t.bank_refresh_chunks >= 0, "train.bank_refresh_chunks", "must be >= 0")
     need(t.eval_episodes >= 0, "train.eval_episodes", "must be >= 0")
     need(t.devices >= 0, "train.devices", "must be >= 0 (0: every visible device)")
+    need(t.val_every >= 0, "train.val_every", "must be >= 0 (0: no validation)")
+    need(t.val_episodes >= 1, "train.val_episodes", "must be >= 1")
+    need(t.val_worlds >= 1, "train.val_worlds", "must be >= 1")
+    need(t.val_max_steps >= 0, "train.val_max_steps", "must be >= 0 (0: env.eval_max_steps)")
     slots = t.replay_capacity // t.num_envs
     span = a.history + a.n_step - 1  # transitions per replayed window
     need(slots >= span + 2, "train.replay_capacity",
@@ -285,6 +298,8 @@ def validate(cfg: Config) -> Config:
     # counted as 4 bytes each) and the world bank (uint8 occupancy + uint32 field per cell).
     replay_b = held * (cfg.env.obs_size + 2 + 4) * 4
     bank_b = cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.grid_size ** 2 * 5
+    # and, with validation on, its bank beside the six test worlds
+    val_b = (t.val_worlds + 6) * cfg.env.grid_size ** 2 * 5 if t.val_every else 0
     limit, where = 64 * 2 ** 30, "the 64 GiB allowed where the device does not report its memory"
     n_dev = device_count(cfg)
     try:
@@ -299,11 +314,14 @@ def validate(cfg: Config) -> Config:
                 replay_b //= n_dev
     except Exception:  # noqa: BLE001 - a backend that cannot say: the fixed cap stands
         pass
-    sec, name = ("train", "replay_capacity") if replay_b >= bank_b else ("env", "worlds_per_level")
-    need(replay_b + bank_b <= limit, f"{sec}.{name}",
+    sec, name = max((replay_b, "train", "replay_capacity"), (bank_b, "env", "worlds_per_level"),
+                    (val_b, "train", "val_worlds"))[1:]
+    need(replay_b + bank_b + val_b <= limit, f"{sec}.{name}",
          f"the replay buffer ({held:,} transitions, {replay_b / 2 ** 30:.1f} GiB) and the world "
-         f"bank ({bank_b / 2 ** 30:.1f} GiB) need more than {where}; lower "
-         f"train.replay_capacity (or train.num_envs), env.worlds_per_level or env.arena_size")
+         f"bank ({bank_b / 2 ** 30:.1f} GiB)"
+         + (f" and the validation bank ({val_b / 2 ** 30:.1f} GiB)" if val_b else "")
+         + f" need more than {where}; lower train.replay_capacity (or train.num_envs), "
+         f"env.worlds_per_level" + (", train.val_worlds" if val_b else "") + " or env.arena_size")
     return cfg
 
 

@@ -44,7 +44,9 @@ OUT_OF_RANGE = {
     "train.max_minutes": ["-1"], "train.chunk_rounds": ["0"], "train.checkpoint_every": ["0"],
     "train.seed": ["-1", "4294967296"], "train.run_dir": ["", "  "],
     "train.bank_refresh_chunks": ["-1"], "train.eval_episodes": ["-1"],
-    "train.devices": ["-1", "100000"],
+    "train.devices": ["-1", "100000"], "train.val_every": ["-1"],
+    "train.val_episodes": ["0", "-2"], "train.val_worlds": ["0", "-1"],
+    "train.val_max_steps": ["-1"],
     "env.arena_size": ["2", "-20", "1000"], "env.cell_size": ["0", "0.6", "0.03"],
     "env.worlds_per_level": ["0", "100000"], "env.pairs_per_world": ["0", "20000"],
     "env.clearance": ["-0.1"], "env.goal_distance": ["1", "3,1", "-1,2"], "env.dt": ["0"],
@@ -235,6 +237,9 @@ def test_a_world_bank_larger_than_memory(monkeypatch):
     monkeypatch.setattr(jax, "devices", lambda *a: [FakeDevice(None)])
     msg = check(["env.worlds_per_level=100000"], "env.worlds_per_level")
     assert "world bank" in msg
+    msg = check(["train.val_every=1", "train.val_worlds=1000000"], "train.val_worlds")
+    assert "validation bank" in msg
+    C.validate(C.apply_overrides(BASE, ["train.val_worlds=1000000"]))  # validation off
 
 
 # ---- the override parser (ctsac_jax.config._coerce): ints in e-notation must be whole numbers
