@@ -131,16 +131,19 @@ class Checkpointer:
         self.mngr = ocp.CheckpointManager(self.dir, options=ocp.CheckpointManagerOptions(
             max_to_keep=max_to_keep, create=True))
 
-    def save(self, step: int, state, progress: dict, policy=None):
+    def save(self, step: int, state, progress: dict, policy=None, best=None):
         """Saves the state with its progress and, as a separate small item, the policy
         parameters (what evaluation and export read without building the trainer). state
-        None: the policy alone (a folder to evaluate or export, not to resume)."""
+        None: the policy alone (a folder to evaluate or export, not to resume). best: the
+        policy that validated best so far (ctsac_jax/validation.py), kept for a resume."""
         items = {}
         if state is not None:
             items.update(state=ocp.args.StandardSave(state),
                          progress=ocp.args.JsonSave(progress))
         if policy is not None:
             items["policy"] = ocp.args.StandardSave(policy)
+        if best is not None:
+            items["best"] = ocp.args.StandardSave(best)
         self.mngr.save(step, args=ocp.args.Composite(**items))
         self.mngr.wait_until_finished()
 
@@ -194,6 +197,11 @@ class Checkpointer:
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {self.dir}")
         return self._restore_item(step, "policy", like, sharding), step
+
+    def restore_best(self, like, step: int):
+        """(best item, step) of `step`, on this host's first device; FileNotFoundError where
+        the step holds none (a run without validation)."""
+        return self._restore_item(step, "best", like, None), step
 
     def close(self):
         self.mngr.close()
