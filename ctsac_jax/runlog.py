@@ -157,6 +157,15 @@ def plot_curves(run_dir: str, out: str | None = None) -> str:
     a = ax[0, 0]
     a.plot(x, [r["window_success_rate"] for r in recs], label="stage window (curriculum)")
     a.plot(x, [r["success"] for r in recs], alpha=0.5, label="episodes ending in chunk")
+    val = [r for r in recs if "val/success" in r]  # train.val_every (ctsac_jax/validation.py)
+    if val:
+        xv = [r["env_steps"] for r in val]
+        sv = [r["val/success"] for r in val]
+        a.plot(xv, sv, "o-", ms=3, label="validation worlds (select the best)")
+        a.plot(xv, [r["test/success"] for r in val], "s--", ms=3,
+               label="test worlds (record only)")
+        i = int(np.argmax(sv))  # the first of the highest: the policy kept in best/
+        a.plot(xv[i], sv[i], "*", ms=12, color="gold", markeredgecolor="k", label="best")
     a.set_ylim(-0.02, 1.02), a.set_ylabel("success rate"), a.legend(fontsize=8)
     a = ax[0, 1]
     a.step(x, [r["stage"] for r in recs], where="post")

@@ -3,7 +3,8 @@
 With no arguments it trains the default configuration, which sizes itself to the backend
 (configs/default.py: a small CPU run that learns level 1 in minutes, or compact CTSAC on
 thousands of robots on a GPU). A run folder under train.run_dir holds config.json,
-metrics.jsonl, TensorBoard events, curves.png, summary.json and orbax checkpoints;
+metrics.jsonl, TensorBoard events, curves.png, summary.json and orbax checkpoints, and with
+train.val_every > 0 best/, the policy best on the validation worlds (ctsac_jax/validation.py);
 `--resume RUN_DIR` continues a run exactly where its last checkpoint left it.
 """
 
@@ -122,6 +123,13 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     mesh = parallel.make_mesh(n_dev) if n_dev > 1 else None  # one device: the plain program
     trainer = Trainer(cfg, mesh=mesh)
     say(f"world bank: {trainer.bank.n_worlds} worlds in {time.time() - t:.1f} s")
+    val = None
+    if cfg.train.val_every:
+        from ctsac_jax.validation import Validation, check_disjoint
+
+        val = Validation(cfg, trainer.agent, run_dir, primary)
+        check_disjoint(val.hashes, trainer.bank, "the training bank")
+        say(val.describe())
     if mesh is not None:
         say(f"data parallel: {cfg.train.num_envs // n_dev} robots and batch "
             f"{cfg.agent.batch_size // n_dev} on each of {n_dev} devices "
@@ -138,12 +146,20 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         truncate_metrics(os.path.join(log_dir, "metrics.jsonl"), progress["chunks"])
         if progress.get("refresh", 0):
             trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]), cfg.env))
+            if val:
+                check_disjoint(val.hashes, trainer.bank, "the refreshed training bank")
+        if val:
+            val.resume(ckpt, step, progress.get("best"), trainer.agent.policy_params(ts.agent))
         say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")
     chunk = trainer.jit_chunk()
     t = time.time()
     compiled = chunk.lower(ts, trainer.bank).compile()
     compile_s = time.time() - t
     say(f"compiled the training chunk in {compile_s:.1f} s")
+    if val:
+        t = time.time()
+        val.compile(trainer.agent.policy_params(ts.agent))
+        say(f"compiled the validation rollout in {time.time() - t:.1f} s")
     log = RunLog(log_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
                  max_minutes=cfg.train.max_minutes, t0=t_start)
     stage_times = progress["stage_times"]
@@ -157,7 +173,12 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     def save(ts_, chunks):
         prog = dict(chunks=chunks, elapsed_s=elapsed0 + time.time() - t_loop,
                     stage_times=stage_times, refresh=progress["refresh"])
-        ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.policy_params(ts_.agent)))
+        best = None
+        if val and val.best is not None:
+            prog["best"] = val.best
+            best = None if val.best_actor is None else dict(actor=val.best_actor)
+        ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.policy_params(ts_.agent)),
+                  best=best)
 
     old_term = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
@@ -177,6 +198,14 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                 raise NonFinite(
                     f"non-finite {what} at {at if at is not None else rec['env_steps']:,} env "
                     f"steps; training stopped, this chunk not saved; {where}")
+            if val and progress["chunks"] % cfg.train.val_every == 0:
+                try:
+                    rec.update(val(trainer.agent.policy_params(ts.agent), progress["chunks"],
+                                   rec["env_steps"]))
+                    if not quiet:
+                        log.message(val.line(rec, progress["chunks"]))
+                except KeyboardInterrupt:  # the chunk is still logged and checkpointed
+                    status = "interrupted"
             log.write(rec, trainer.steps_per_chunk() / dt)
             if rec["stage"] != prev_stage:
                 stage_times.append(dict(stage=rec["stage"], env_steps=rec["env_steps"],
@@ -187,6 +216,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             if progress["chunks"] % cfg.train.checkpoint_every == 0:
                 save(ts, progress["chunks"])
                 last_good = progress["chunks"]
+            if status == "interrupted":
+                break
             if st["finished"] > 0:
                 status = "curriculum complete"
                 break
@@ -200,6 +231,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                 progress["refresh"] += 1
                 trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]),
                                                         cfg.env))
+                if val:
+                    check_disjoint(val.hashes, trainer.bank, "the refreshed training bank")
     except NonFinite as e:
         log.close()
         ckpt.close()
@@ -224,7 +257,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         train_loop_s=round(elapsed0 + time.time() - t_loop, 1),
         env_steps_per_s=round(int(ts.env_steps) / max(time.time() - t_loop + elapsed0, 1e-9)),
         stage_times=stage_times,
-        level1_success_first_last=[lvl1[0], lvl1[-1]] if lvl1 else None)
+        level1_success_first_last=[lvl1[0], lvl1[-1]] if lvl1 else None,
+        best_on_validation=val.summary() if val else None)
     with open(os.path.join(log_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     png = plot_curves(log_dir)
@@ -233,6 +267,9 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         f"{wall / 60:.1f} min")
     say(f"curves: {png}\nsummary: {os.path.join(run_dir, 'summary.json')}\n"
         f"checkpoints: {ckpt.dir}")
+    if val and val.best is not None:
+        say(f"best on validation: chunk {val.best['chunk']}, val SR "
+            f"{val.best['val/success']:.2f}: {val.dir}")
     if cfg.train.eval_episodes and primary:
         from ctsac_jax.evaluate import evaluate_run
 
