@@ -20,5 +20,8 @@ def get_config() -> Config:
         curriculum=CurriculumConfig(mode="review"),
         train=TrainConfig(num_envs=16, replay_capacity=64_000, update_every=1, grad_steps=1,
                           learning_starts=2560, total_env_steps=50_000_000, max_minutes=9.0,
-                          chunk_rounds=100, checkpoint_every=10),
+                          chunk_rounds=100, checkpoint_every=10,
+                          # validation off: one pass (16 + 6 worlds x 4 runs x 1000 steps)
+                          # takes about 20 s on 2 cores, as long as about 100 chunks
+                          val_every=0),
     )

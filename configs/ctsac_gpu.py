@@ -16,6 +16,13 @@ massively parallel off-policy learners share and that measured best here (docs/B
 - curriculum (ours, issue 17): windows of 1,024 episodes (one per robot), each tested once with
   the exact binomial test of curriculum.py (false_pass 0.01, as configs/ctsac.py), and the
   stage's newest level must pass that test on its own as well as the window of all its levels.
+- validation (ours, issue 17): every 40 chunks (about 75 s of training at the 1.9 s a chunk
+  took on an H100) the policy runs 8 times on each of 16 procedural worlds of levels 4-6 (long
+  goals, never training worlds) and on the six test worlds (record only), 1,000 steps: one
+  rollout of 176 robots; RUN/best keeps the best on validation (ctsac_jax/validation.py). Cost
+  (an estimate, not measured here): evaluate's 6 x 100 runs of 1,000 steps took 10-20 s on the
+  H100 with their compile (../shared/gpu_runs), so one pass <= about 2 s and the compile about
+  10 s: about 7 passes and one compile in 10 minutes, about 4% of the wall-clock.
 """
 
 import dataclasses
@@ -38,5 +45,6 @@ def get_config():
         train=dataclasses.replace(
             c.train, num_envs=1024, replay_capacity=1024 * 1000, update_every=1, grad_steps=4,
             learning_starts=1024 * 16, total_env_steps=500_000_000, max_minutes=10.0,
-            chunk_rounds=50, checkpoint_every=20),
+            chunk_rounds=50, checkpoint_every=20,
+            val_every=40, val_episodes=8, val_worlds=16),  # (ours) validation, see above
     )
