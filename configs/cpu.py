@@ -22,6 +22,7 @@ def get_config() -> Config:
                           learning_starts=2560, total_env_steps=50_000_000, max_minutes=9.0,
                           chunk_rounds=100, checkpoint_every=10,
                           # validation off: one pass (16 + 6 worlds x 4 runs x 1000 steps)
-                          # takes about 20 s on 2 cores, as long as about 100 chunks
+                          # took 9-10 s on these 2 cores (8 chunks of 1.2 s), its bank and
+                          # compile about 25 s more: a large share of a 9-minute run
                           val_every=0),
     )
