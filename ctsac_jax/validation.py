@@ -168,7 +168,8 @@ class Validation:
     def describe(self) -> str:
         return (f"validation: {self.n_val} worlds of levels 4-6 (goals "
                 f"{self.distances.min():.0f}-{self.distances.max():.0f} m) and the "
-                f"{len(self.test_names)} test worlds (record only), {self.runs} runs each, "
+                f"{len(self.test_names)} test worlds (record only), {self.runs} "
+                f"run{'s' if self.runs > 1 else ''} each, "
                 f"{self.max_steps} steps, every {self.cfg.train.val_every} chunks; built in "
                 f"{self.build_s:.1f} s")
 

@@ -113,6 +113,7 @@ def test_records_appear_every_val_every_chunks_and_best_loads(tmp_path):
     assert json.load(open(os.path.join(d, "best", "best.json")))["chunk"] == best["chunk"]
     _, _, actor, step = policy_io.load(os.path.join(d, "best"))
     assert step == best["chunk"]
+    assert policy_io.load(d)[3] == 6  # the run's own checkpoints, a best item beside the policy
     assert evaluate_main([os.path.join(d, "best"), "--runs", "1", "--max-steps", "5",
                           "--out", str(tmp_path / "eval")]) == 0
     assert os.path.isfile(tmp_path / "eval" / "results.json")
