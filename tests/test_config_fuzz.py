@@ -38,6 +38,7 @@ OUT_OF_RANGE = {
     "curriculum.mode": ["cyclic"], "curriculum.window": ["0", "10"],
     "curriculum.min_episodes": ["0", "101"], "curriculum.beta": ["0", "1.1"],
     "curriculum.stop_rate": ["0", "1.5"], "curriculum.start_stage": ["0", "7"],
+    "curriculum.estimate": ["wilson", ""], "curriculum.false_pass": ["0", "1", "-0.01"],
     "train.num_envs": ["0", "-4"], "train.replay_capacity": ["5", "-1", "100000000000"],
     "train.update_every": ["0"], "train.grad_steps": ["-1"],
     "train.learning_starts": ["-1", "100001"], "train.total_env_steps": ["0"],
@@ -66,6 +67,7 @@ OUT_OF_RANGE = {
 NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",
     "curriculum.clear_replay_on_switch": "a bool: only its spelling can be wrong (tested)",
+    "curriculum.newest_level": "a bool: only its spelling can be wrong (tested)",
 }
 WRONG_TYPE = {int: ["abc", "1.5", "", "1,2", "true"], float: ["abc", "", "1,2", "0x10"],
               bool: ["maybe", "2", ""]}

@@ -81,6 +81,13 @@ def test_switch_and_none_modes():
     np.testing.assert_array_equal(np.asarray(C.level_probs(none, "none", 6)), np.eye(6)[5])
 
 
+# The tests below of when a stage changes read the original code's rule (estimate="rate": the
+# point estimate over the sliding window, tested after every episode), whose thresholds they
+# pin exactly; the default sound decision (estimate="bound") is tested in
+# tests/test_curriculum_decision.py. The window's counting is the same under both.
+RATE = dict(estimate="rate")
+
+
 def _one_robot(cur, cfg, outcomes):
     """One robot's episodes, one after another (the paper's setting)."""
     sw_any = False
@@ -91,7 +98,7 @@ def _one_robot(cur, cfg, outcomes):
 
 
 def test_stage_advances_exactly_when_rate_passes_beta():
-    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8)
+    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8, **RATE)
     cur = C.init(cfg, 6, 1)
     cur, sw = _one_robot(cur, cfg, [False] * 2 + [True] * 8)  # rate 0.8: not above beta
     assert not sw and int(cur.stage) == 1 and abs(float(C.success_rate(cur)) - 0.8) < 1e-6
@@ -103,14 +110,14 @@ def test_stage_advances_exactly_when_rate_passes_beta():
 
 
 def test_minimum_episode_count_and_window_counting():
-    cfg = CurriculumConfig(window=100, min_episodes=30, beta=0.8)
+    cfg = CurriculumConfig(window=100, min_episodes=30, beta=0.8, **RATE)
     cur = C.init(cfg, 6, 1)
     cur, sw = _one_robot(cur, cfg, [True] * 29)
     assert not sw and int(cur.count) == 29
     cur, sw = _one_robot(cur, cfg, [True])
     assert sw
     # more episodes than the window end in one iteration: the `window` latest starts count
-    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8)
+    cfg = CurriculumConfig(window=10, min_episodes=10, beta=0.8, **RATE)
     cur = C.init(cfg, 6, 25)
     cur, sw = C.update(cur, jnp.ones(25, bool), jnp.asarray([True] * 15 + [False] * 10), cfg, 6)
     assert not bool(sw) and int(cur.count) == 10 and float(C.success_rate(cur)) == 0.0
@@ -118,7 +125,7 @@ def test_minimum_episode_count_and_window_counting():
 
 
 def test_episodes_of_an_earlier_stage_do_not_enter_the_window():
-    cfg = CurriculumConfig(window=10, min_episodes=3, beta=0.5)
+    cfg = CurriculumConfig(window=10, min_episodes=3, beta=0.5, **RATE)
     cur = C.init(cfg, 6, 4)
     cur, sw = C.update(cur, jnp.ones(4, bool), jnp.ones(4, bool), cfg, 6)  # 4 of 4: stage 2
     assert bool(sw) and int(cur.stage) == 2 and int(cur.count) == 0
@@ -176,7 +183,7 @@ def test_success_estimate_is_unbiased_with_many_robots_and_mixed_lengths():
 
 
 def test_last_stage_finishes_above_stop_rate():
-    cfg = CurriculumConfig(window=10, min_episodes=10, stop_rate=0.95)
+    cfg = CurriculumConfig(window=10, min_episodes=10, stop_rate=0.95, **RATE)
     cur = C.init(cfg, 6, 1).replace(stage=jnp.asarray(6))
     cur, _ = _one_robot(cur, cfg, [True] * 9 + [False])
     assert not bool(cur.finished)

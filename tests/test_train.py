@@ -106,7 +106,9 @@ def test_trainer_updates_with_the_eq8_temperature_of_the_stage(tmp_path):
     alpha0, decay = 0.5, 0.5
     cfg = smoke(tmp_path, "agent.network=mlp", "agent.temperature=eq8", f"agent.alpha0={alpha0}",
                 f"agent.alpha_decay={decay}", "train.chunk_rounds=1", "train.learning_starts=16",
-                "curriculum.window=1", "curriculum.min_episodes=1")
+                "curriculum.window=1", "curriculum.min_episodes=1",
+                # a window of one episode: the original rule (the sound one needs 24 at 0.8)
+                "curriculum.estimate=rate")
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
     chunk = tr.jit_chunk()
