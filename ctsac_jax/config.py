@@ -63,17 +63,20 @@ class AgentConfig:
 class CurriculumConfig:
     mode: str = "review"  # "review" (CTSAC), "switch" (C-TSAC), "none" (TSAC: final level only)
     window: int = 100  # success window in episodes, original code
-    min_episodes: int = 30  # evaluated once this many episodes of the stage are logged
+    # "rate": evaluated once this many episodes of the stage are logged; "bound": the fewest
+    # a window must still hold to be tested (fewer only if the outcome ring overflowed)
+    min_episodes: int = 30
     beta: float = 0.8  # advance above this success rate (Algorithm 1)
     stop_rate: float = 0.95  # training ends above this on the last stage
     start_stage: int = 1
     clear_replay_on_switch: bool = False  # the original code clears; the review keeps old levels
     # How "success above beta" is decided (curriculum.py, issue 17): "bound" tests each fresh,
-    # non-overlapping window once with an exact one-sided binomial test (the Clopper-Pearson
-    # lower bound above beta) at false_pass / (k (k + 1)) for the k-th window of the stage, so
-    # a stage at or below beta ever passes with probability <= false_pass, at any number of
-    # robots; "rate" is the original code's point estimate over the sliding window, tested
-    # every iteration (passes by chance with many robots; for comparison).
+    # non-overlapping window once (if the one before it read above beta) with an exact
+    # one-sided binomial test (the Clopper-Pearson lower bound above beta) at
+    # false_pass / (m (m + 1)) for the m-th test of the stage, so a stage at or below beta ever
+    # passes with probability <= false_pass, at any number of robots; "rate" is the original
+    # code's point estimate over the sliding window, tested every iteration (passes by chance
+    # with many robots; for comparison and tests).
     estimate: str = "bound"
     false_pass: float = 0.01
     # (ours) the window's episodes of the stage's newest level must pass on their own as well

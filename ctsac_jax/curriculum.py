@@ -22,7 +22,9 @@ last `window` episodes (from `min_episodes` on), tested after every iteration. W
 that is one test per episode; with 1,024 robots about 20 episodes end per iteration and the
 window is tested every iteration, so a rate below beta passes by chance: a policy at 0.75 fills
 30 episodes with >= 25 successes (rate above 0.8) with probability 0.20 and 100 with >= 81 with
-probability 0.10, and it gets a fresh-enough draw every few iterations. It also mixes the
+probability 0.10, and it gets a fresh-enough draw every few iterations. Simulated at 1,024
+robots (window 100, from 30, as configs/ctsac.py and ctsac_gpu.py had it): true success 0.75
+advanced after 1,987 episodes and reached stage 6 within 10^6. It also mixes the
 stage's levels: levels 1..j-1 near 1.0 carry a newest level far below beta (GPU run: level 3 at
 0.4-0.6 when stage 4 came). Kept for comparison and for tests of the window's mechanics.
 
@@ -58,9 +60,10 @@ decided so that a policy at or below beta does not pass by chance, at any number
   (configs/ctsac.py, the original code's size): 91/100 at m = 1, 94 at 10, 97 at 100, 99 at
   1,000; a policy at 0.75 passes the first test with probability 4e-5; one at 0.9 passes the
   first with 0.45 and one of the first ten with 0.90, and if it fails those the bar keeps
-  rising (0.6 % of stationary 0.9 streams fail the first 3,000 tests). A small window makes a sound test slow:
-  it needs success well above beta. stop_rate 0.95 is never reached at window 100 (even
-  100/100 has tail 0.006 > d_1 = 0.005); at window 1,024 it needs about 0.97.
+  rising (0.6 % of stationary 0.9 streams fail the first 3,000 tests). A small window makes
+  a sound test slow: it needs success well above beta. stop_rate 0.95 is never reached at
+  window 100 (even 100/100 has tail 0.006 > d_1 = 0.005); at window 1,024 the first test
+  needs 991/1024 = 0.968 (a policy at 0.975 passes it with probability 0.94).
 - Simulated at 1,024 robots with random episode lengths (tests/test_curriculum_decision.py):
   true success 0.75 does not advance in 10^6 episodes; 0.9 advances after at most 1,444
   episodes (100 seeds; median 1,397) under the GPU default: its first window is the robots'

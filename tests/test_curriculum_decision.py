@@ -8,17 +8,18 @@ probability and then lasts 5-20 iterations, or fails and lasts 1-12, so episodes
 order and the short ones are the failures (the bias the tickets guard against). About 93
 episodes end per iteration: 10^6 episodes take about 11,000 iterations.
 
-Measured (100 seeds, tests/test_curriculum_decision.py::test_above_beta_advances): at true
-success 0.9 the GPU default (configs/ctsac_gpu.py, windows of 1,024) advances after 1,351-1,444
-episodes (median 1,397): its first window is the robots' first episodes, tested once they have
-all ended, by when about 1,400 have; every seed passes that first window. configs/ctsac.py's
-window of 100 needs 91/100 at the first test and more later (see curriculum.py); the
-measured spread is in test_paper_window_advances_above_beta.
+Measured with this simulator (100 seeds): at true success 0.9 the GPU default
+(configs/ctsac_gpu.py, windows of 1,024) advances after 1,351-1,444 episodes (median 1,397): its
+first window is the robots' first episodes, tested once they have all ended, by when about
+1,400 have; every seed passes that first test (test_above_beta_advances asserts <= 1,600).
+configs/ctsac.py's window of 100 needs 91/100 at the first test and more later
+(curriculum.py): median 1,398, 90 % within 1,840, 99 % within 20,415, 2 of 100 not within
+280,000 (test_paper_window_advances_above_beta). The original rule (estimate="rate", window
+100 from 30 episodes) advanced a policy at 0.75 after 1,987 episodes.
 """
 
 import dataclasses
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
