@@ -23,7 +23,12 @@ import orbax.checkpoint as ocp
 
 
 class CheckpointError(ValueError):
-    """A checkpoint item that cannot be read here; the message is one line."""
+    """A checkpoint item that cannot be read here; the message is one line, `reason` the first
+    line of orbax's error."""
+
+    def __init__(self, msg: str, reason: str = ""):
+        super().__init__(msg)
+        self.reason = reason
 
 
 def one_device():
@@ -168,11 +173,11 @@ class Checkpointer:
             return self.mngr.restore(step, args=ocp.args.Composite(**{
                 name: ocp.args.StandardRestore(abstract(like, sharding))}))[name]
         except Exception as e:  # orbax raises various errors for a foreign or damaged item
-            was = written_for(item)
+            was, reason = written_for(item), _first_line(e)
             raise CheckpointError(
-                f"checkpoint {step} {name} cannot be read here ({_first_line(e)}); it was "
+                f"checkpoint {step} {name} cannot be read here ({reason}); it was "
                 f"written for {was or 'devices its metadata does not name'}, this host has "
-                f"{this_host()}") from None
+                f"{this_host()}", reason) from None
 
     def restore(self, like, step: int | None = None, sharding=None):
         """(state, progress, step) of `step`, or of the newest step that holds a state and its

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import jax
+
+# orbax (0.11-0.12) refuses a target whose shapes differ from the stored ones once the target
+# carries a sharding; its reason gives both shapes.
+_SHAPES = re.compile(r"Requested shape: (\([^)]*\)) is not compatible with the stored shape: "
+                     r"(\([^)]*\))")
 
 
 class PolicyLoadError(ValueError):
@@ -94,7 +100,8 @@ def _stored_shapes(ck, step):
 def load(path: str):
     """(config, agent, actor params, step) of a trained run, the actor on this host's first
     device (whatever devices wrote it). The checkpoint's actor must have the shapes the run's
-    config.json implies (orbax would restore other shapes as stored)."""
+    config.json implies: checked from the stored metadata before the restore, from orbax's
+    refusal of other shapes, and on the restored arrays."""
     from ctsac_jax import config as config_mod
     from ctsac_jax.checkpoint import CheckpointError, Checkpointer, one_device
     from ctsac_jax.trainer import make_agent
@@ -117,7 +124,15 @@ def load(path: str):
         pol, step = ck.restore_policy(like, step, sharding=one_device())
     except PolicyLoadError:
         raise
-    except (FileNotFoundError, CheckpointError) as e:
+    except CheckpointError as e:
+        m = _SHAPES.search(e.reason)  # where the metadata did not give the shapes beforehand
+        if m:
+            raise PolicyLoadError(
+                f"{path}: an actor parameter has shape {m[2]}; the run's config needs {m[1]}: "
+                f"the checkpoint holds a network of another size than config.json describes "
+                f"({_net_size(cfg.agent)})") from None
+        raise PolicyLoadError(f"{path}: {e}") from None
+    except FileNotFoundError as e:
         raise PolicyLoadError(f"{path}: {e}") from None
     except Exception as e:  # orbax raises various errors for a foreign or damaged checkpoint
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

@@ -248,8 +248,9 @@ def test_a_checkpoint_of_another_size_is_refused(small_run, tmp_path, agent, mat
 
 @pytest.mark.fault
 def test_the_size_check_does_not_rely_on_orbax_metadata(small_run, tmp_path, monkeypatch):
-    """Where the stored metadata cannot be read, the restored shapes are checked instead
-    (orbax restores the stored shapes, whatever the target says)."""
+    """Where the stored metadata cannot be read, the size is checked at the restore instead
+    (orbax refuses a target of other shapes once it carries a sharding, as policy_io's does;
+    an orbax that restored the stored shapes would meet the check on the restored arrays)."""
     monkeypatch.setattr(policy_io, "_stored_shapes", lambda ck, step: None)
     with pytest.raises(PolicyLoadError) as e:
         policy_io.load(with_config(small_run, tmp_path, embed=64))
