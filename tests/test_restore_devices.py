@@ -8,6 +8,7 @@ The device count is fixed when jax starts, so the 4-device sides run in subproce
 XLA_FLAGS=--xla_force_host_platform_device_count=4 (tests/restore_check.py; this process has
 one device, conftest.py)."""
 
+import gc
 import glob
 import json
 import os
@@ -27,6 +28,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GPU_POLICY = os.path.join(ROOT, "tests", "data", "gpu_policy_h100")
 GPU_STEP = 166
 TOL = 1e-5  # tests/test_export.py's parity tolerance
+# A damaged checkpoint's failed read leaves orbax's other reads abandoned; the garbage collector
+# reports them as unraisable exceptions in whichever test it runs (gc.collect() below keeps
+# them in this module). A command exits with its one line before they print.
+pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 
 
 def devices(n, *args, timeout=900):
@@ -154,7 +159,6 @@ def test_export_converts_it_and_torch_gives_the_jax_commands(tmp_path, one_torch
 
 
 @pytest.mark.fault
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_an_unreadable_checkpoint_names_the_devices_it_was_written_for(tmp_path, capsys):
     """Its arrays' data files gone: evaluate and export refuse it in one line that says why,
     the devices it was written for (from the stored sharding metadata) and this host's."""
@@ -171,9 +175,7 @@ def test_an_unreadable_checkpoint_names_the_devices_it_was_written_for(tmp_path,
     assert "it was written for cuda:0, this host has 1 device (cpu:0)" in err, err
     assert ex.main([str(bad), "--out", str(tmp_path / "p.pt")]) == 2
     assert "written for cuda:0" in one_line_error(capsys)
-    import gc
-
-    gc.collect()  # orbax's abandoned reads of the missing files, reported as unraisable here
+    gc.collect()  # orbax's abandoned reads of the missing files (pytestmark)
 
 
 # ---- a training state written on N devices resumes on M ------------------------------------
@@ -238,6 +240,7 @@ def test_a_state_written_on_4_devices_resumes_on_1(tmp_path, capsys):
     assert "\n" not in msg
     assert msg.endswith("it was written for a 4-device mesh (ids 0-3), this host has 1 device "
                         "(cpu:0)"), msg
+    gc.collect()  # orbax's abandoned reads of the missing files (pytestmark)
     # The run goes on here, on one device, from where it stopped.
     assert main(["--quiet", "--resume", run, "train.total_env_steps=1200"]) == 0
     recs = _records(run)
