@@ -5,7 +5,9 @@
            device memory per robot; and the ray caster against the JaxNav-style fixed-step peer
            on the same worlds and poses, with both accuracies against exact traversal
   raycast  the ray caster's loop-unroll and iteration variants (for tuning on a new device)
-  train    SAC update time (compact and paper sizes), compile time, training-chunk throughput
+  train    SAC update time (compact and paper sizes), compile time, kernels per update (GPU)
+  loop     a config's training iteration: robot-steps/s, and the shares of the updates, the
+           environment and acting
   latency  batch-1 decision time of the exported PyTorch policy, preprocessing included
   mjx      robot-steps/s of the MJX physics environment (envs/mjx_env.py) beside the kinematic
            one, on the same test worlds (or --world K), robot count and goal-seeking driver
@@ -315,6 +317,68 @@ def bench_parallel(config="ctsac_gpu", overrides=(), devices=(1,), reps=5):
     return out
 
 
+def bench_loop(config="ctsac_gpu", overrides=(), reps=3):
+    """Where a training iteration's time goes at a config's own robot count and replay ratio:
+    the full chunk (acting, environment, replay, curriculum, updates), the same chunk without
+    updates (train.grad_steps=0), and the environment alone stepping the same robots under the
+    greedy driver. The update's share is 1 - no-updates / full, the environment's env / full,
+    acting with the rest of the bookkeeping the remainder."""
+    from ctsac_jax import config as config_mod
+    from ctsac_jax.trainer import Trainer
+    from envs.nav_env import NavEnv
+
+    cfg = config_mod.validate(config_mod.apply_overrides(config_mod.load(config), [
+        "train.learning_starts=0", *overrides]))
+    t = cfg.train
+    iters = t.update_every * t.chunk_rounds
+    out = dict(device=_device_name(), loop=[])
+    base = None
+    secs = {}
+    for name, ov in (("full", []), ("no updates", ["train.grad_steps=0"])):
+        c = config_mod.validate(config_mod.apply_overrides(cfg, ov))
+        tr = Trainer(c, bank=None if base is None else base.bank)
+        base = base or tr
+        ts = tr.init(jax.random.PRNGKey(t.seed))
+        t0 = time.perf_counter()
+        f = tr.jit_chunk().lower(ts, tr.bank).compile()
+        comp = time.perf_counter() - t0
+        ts, _ = _sync(f(ts, tr.bank))  # past the replay's warm-up
+        ts_list = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            ts, _ = _sync(f(ts, tr.bank))
+            ts_list.append(time.perf_counter() - t0)
+        secs[name] = float(np.median(ts_list))
+        out["loop"].append(dict(part=name, robots=tr.N, ms_per_iteration=1000 * secs[name] / iters,
+                                robot_steps_per_s=tr.steps_per_chunk() / secs[name],
+                                compile_s=comp))
+        print(json.dumps(out["loop"][-1]), flush=True)
+        del ts, f
+    env = NavEnv(cfg.env, base.bank)
+    reset = jax.jit(jax.vmap(env.reset_with, in_axes=(None, 0, None)))
+    st = _sync(reset(base.bank, jax.random.split(jax.random.PRNGKey(1), base.N),
+                     env.default_level_probs))
+
+    def run(st, bank):
+        def body(s, _):
+            a = greedy_policy(s.obs, cfg.env)
+            return jax.vmap(env.step_with, in_axes=(None, 0, 0))(bank, s, a), None
+        return jax.lax.scan(body, st, None, length=iters)[0]
+
+    g = jax.jit(run).lower(st, base.bank).compile()
+    secs["env"] = _time(lambda: g(st, base.bank), reps=reps)
+    full = secs["full"]
+    out["loop"].append(dict(part="environment alone (greedy driver)", robots=base.N,
+                            ms_per_iteration=1000 * secs["env"] / iters,
+                            robot_steps_per_s=base.N * iters / secs["env"]))
+    out["shares"] = dict(
+        replay_ratio=cfg.agent.batch_size * t.grad_steps / (base.N * t.update_every),
+        update=1 - secs["no updates"] / full, environment=secs["env"] / full,
+        acting_and_bookkeeping=(secs["no updates"] - secs["env"]) / full)
+    print(json.dumps(out["shares"]), flush=True)
+    return out
+
+
 def bench_latency(sizes=(("compact", 128), ("paper", 1024)), reps=200):
     """Batch-1 decision time of the exported torch policy on a CPU: raw 360-beam scan ->
     clustering and normalisation -> history of T states -> actor -> (v, w), one torch thread
@@ -478,16 +542,19 @@ def _print(res):
                              for k in keys))
 
     print(f"device: {res.get('device')}")
-    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "parallel", "latency",
-              "mjx", "tracking"):
+    for k in ("env", "raycast_vs_peer", "raycast", "updates", "chunks", "loop", "parallel",
+              "latency", "mjx", "tracking"):
         show(res.get(k), k)
+    if res.get("shares"):
+        print("shares of a training iteration: " + ", ".join(
+            f"{k} {v:.3g}" for k, v in res["shares"].items()))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ctsac_jax.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=("env", "raycast", "train", "parallel", "latency", "mjx",
-                                     "tracking"))
+    ap.add_argument("what", choices=("env", "raycast", "train", "loop", "parallel", "latency",
+                                     "mjx", "tracking"))
     ap.add_argument("--robots", type=int, nargs="*", default=None,
                     help="robot counts (default: 1k 4k 16k 64k on a GPU, 256 on a CPU)")
     ap.add_argument("--steps", type=int, default=None,
@@ -505,7 +572,7 @@ def main(argv=None):
     ap.add_argument("--devices", type=int, nargs="*", default=[1],
                     help="parallel: mesh sizes beside the plain program")
     ap.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
-                    help="parallel, train --configs: config overrides")
+                    help="parallel, loop, train --configs: config overrides")
     ap.add_argument("--friction", default="0.3,1.0", help="tracking: frictions, comma-separated")
     ap.add_argument("--motor-limit", default="0.02,1.5",
                     help="tracking: wheel torque limits in N m, comma-separated")
@@ -537,6 +604,12 @@ def main(argv=None):
             ap.error(str(e))
     elif a.what == "parallel":
         res = bench_parallel(a.config, a.set, a.devices)
+    elif a.what == "loop":
+        from ctsac_jax.config import ConfigError
+        try:
+            res = bench_loop(a.config, a.set)
+        except ConfigError as e:
+            ap.error(str(e))
     elif a.what == "mjx":
         if (a.steps is not None and a.steps < 1) or any(n < 1 for n in a.robots or []):
             ap.error("--steps and --robots must be positive")

@@ -30,3 +30,12 @@ def test_bad_input_is_one_line(args, says, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert says in err and "Traceback" not in err, err
+
+
+@pytest.mark.fault
+def test_loop_bad_override_is_one_line(capsys):
+    with pytest.raises(SystemExit) as e:
+        bench.main(["loop", "--config", "smoke", "--set", "train.grad_steps=-1"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "train.grad_steps" in err and "Traceback" not in err, err
