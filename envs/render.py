@@ -3,6 +3,7 @@
     python -m envs.render --level 4 --out level4.png
     python -m envs.render --test 3 --out test3.png
     python -m envs.render --all docs/worlds        # the 12 pictures of docs/
+    python -m envs.render --pair-distances docs/worlds/pair_distances.png
 
 The trajectory comes from a greedy goal-seeking controller with a reactive swerve: it shows
 what the world does to a policy that ignores history (it walks into dead ends).
@@ -139,15 +140,103 @@ def overview(paths, out: str, cols: int = 6):
     return out
 
 
+def level_pair_distances(bank):
+    """[per level: the distances (m) of every stored start-goal pair of a training bank]."""
+    pairs, n = np.asarray(bank.pairs), np.asarray(bank.n_pairs)
+    d = np.hypot(pairs[..., 2] - pairs[..., 0], pairs[..., 3] - pairs[..., 1])
+    return [np.concatenate([d[w, :n[w]] for w in range(s0, s0 + k)])
+            for s0, k in zip(np.asarray(bank.level_start), np.asarray(bank.level_count))]
+
+
+def test_pair_distances(cfg):
+    """{name: start-goal distance (m)} of the six test worlds."""
+    from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
+
+    p = np.asarray(build_test_bank(cfg).pairs[:, 0])
+    return dict(zip(TEST_WORLD_NAMES, np.hypot(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1]).tolist()))
+
+
+def pair_distances(out: str, worlds: int = 64, seed: int = 0, cfg=None, bank=None):
+    """Per training level, the histogram of a training bank's start-goal distances (`worlds`
+    worlds a level from `seed`, or `bank`) beside the six test worlds' distances; writes OUT
+    (PNG) and OUT with .json (the figures behind it)."""
+    import json
+
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from envs.config import EnvConfig
+    from envs.worlds import LEVELS, build_bank
+
+    cfg = cfg or EnvConfig()
+    if bank is None:
+        bank = build_bank(jax.random.PRNGKey(seed), cfg, worlds_per_level=worlds)
+    worlds = int(np.asarray(bank.level_count).max())
+    per_level = level_pair_distances(bank)
+    tests = test_pair_distances(cfg)
+    top = max(float(np.hypot(cfg.arena_size, cfg.arena_size)), max(map(np.max, per_level)))
+    bins = np.arange(0.0, top + 1.0, 1.0)
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    stats = []
+    for lv, (ax, d) in enumerate(zip(np.ravel(axes), per_level)):
+        lo, hi = LEVELS[lv].pair_dist
+        ax.hist(d, bins=bins, color="tab:blue", alpha=0.8, label="training pairs")
+        for i, (name, t) in enumerate(tests.items()):
+            ax.axvline(t, color="tab:red", lw=1.2, ls="--", label="test worlds" if i == 0 else None)
+            ax.text(t, 1.0, name.split()[0], color="tab:red", fontsize=7, rotation=90,
+                    ha="right", va="top", transform=ax.get_xaxis_transform())
+        ax.axvline(cfg.goal_dist_clip, color="k", lw=1, ls=":",
+                   label=f"observation clip ({cfg.goal_dist_clip:g} m)")
+        rng = f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f"from {lo:g} m, as far as the world allows"
+        ax.set_title(f"Level {lv + 1}: {LEVELS[lv].name}\n{rng}", fontsize=8)
+        ax.set_xlim(0, top)
+        stats.append(dict(level=lv + 1, range_m=[lo, hi if np.isfinite(hi) else None],
+                          pairs=int(len(d)), min=float(d.min()), median=float(np.median(d)),
+                          p90=float(np.percentile(d, 90)), max=float(d.max()),
+                          at_least_14m=float((d >= 14.0).mean()),
+                          at_least_clip=float((d >= cfg.goal_dist_clip).mean())))
+    for ax in axes[-1]:
+        ax.set_xlabel("start-goal distance (m)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("pairs")
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"Training start-goal distances ({worlds} worlds x up to {cfg.pairs_per_world} "
+                 f"pairs a level, seed {seed}) and the six test worlds' (dashed)", fontsize=10)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    with open(os.path.splitext(out)[0] + ".json", "w") as f:
+        json.dump(dict(worlds_per_level=worlds, seed=seed, levels=stats, test_worlds=tests,
+                       goal_dist_clip=cfg.goal_dist_clip, goal_dist_scale=cfg.goal_dist_scale),
+                  f, indent=1)
+    return out, stats, tests
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--level", type=int, choices=range(1, 7), help="training level 1-6")
     g.add_argument("--test", type=int, choices=range(1, 7), help="test world 1-6")
     g.add_argument("--all", metavar="DIR", help="write level1-6.png, test1-6.png and overview.png into DIR")
+    g.add_argument("--pair-distances", metavar="PNG",
+                   help="histogram of each level's start-goal distances beside the test worlds' "
+                        "(and PNG's .json)")
+    ap.add_argument("--worlds", type=int, default=64, help="with --pair-distances: worlds a level")
     ap.add_argument("--out", default=None, help="PNG path (default: level<N>.png / test<N>.png)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    if a.pair_distances:
+        out, stats, tests = pair_distances(a.pair_distances, a.worlds, a.seed)
+        for r in stats:
+            print(f"level {r['level']}: {r['pairs']} pairs, {r['min']:.1f}-{r['max']:.1f} m, "
+                  f"median {r['median']:.1f}, >= 14 m {r['at_least_14m']:.2f}", flush=True)
+        print("test worlds: " + ", ".join(f"{n.split()[0]} {d:.1f}" for n, d in tests.items()))
+        print(out)
+        return 0
     if a.all:
         paths = []
         for kind in ("level", "test"):

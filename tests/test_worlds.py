@@ -109,3 +109,87 @@ def test_new_key_gives_new_layouts(cfg):
     a = generate_level(jax.random.PRNGKey(1), 1, cfg, 1)["occ"]
     b = generate_level(jax.random.PRNGKey(2), 1, cfg, 1)["occ"]
     assert not np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def _empty_arena_distances(cfg, pair_dist, keys=4):
+    """Stored pair distances of finish_world on the walled, empty 20 m arena."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.worlds import finish_world
+
+    occ = grid.border_mask(cfg.grid_size, 2)
+    fin = jax.jit(lambda k, o: finish_world(k, cfg, o, jnp.zeros((0, 4)), pair_dist))
+    out = []
+    for i in range(keys):
+        w = fin(jax.random.PRNGKey(i), occ)
+        p = np.asarray(w["pairs"][: int(w["n_pairs"])])
+        assert int(w["n_pairs"]) == cfg.pairs_per_world, "every slot holds a pair"
+        out.append(np.hypot(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1]))
+    return np.concatenate(out)
+
+
+def test_pairs_spread_evenly_over_the_range_as_far_as_the_world_reaches():
+    """Pairs are drawn by distance, not as two uniform points (whose distance in a 20 m arena
+    has a median near 9.6 m and rarely exceeds 20 m): on the empty arena an open-ended range
+    from 2 m is covered evenly up to the corner-to-corner reach (about 26 m, starts and goals
+    0.55 m clear of the walls), past the observation's clip; a short range fills every slot."""
+    from envs.config import EnvConfig
+
+    cfg = EnvConfig(pairs_per_world=32)
+    d = _empty_arena_distances(cfg, (2.0, np.inf))
+    reach = np.hypot(20 - 2 * (0.2 + 0.55), 20 - 2 * (0.2 + 0.55))
+    assert d.min() >= 2.0 and d.max() <= reach + 0.1
+    assert d.max() >= cfg.goal_dist_clip, "training shows goals at the observation's clip"
+    q = np.quantile(d, [0.25, 0.5, 0.75])
+    even = 2.0 + (reach - 2.0) * np.array([0.25, 0.5, 0.75])
+    assert np.all(np.abs(q - even) < 2.0), (q, even)
+    assert (d >= 20.0).mean() > 0.12
+    short = _empty_arena_distances(cfg, (1.5, 5.0), keys=1)
+    assert short.min() >= 1.5 and short.max() <= 5.0
+
+
+def test_later_levels_reach_across_the_arena_early_ones_stay_short(bank):
+    """Levels 1-3 keep their goals within 16 m (1-2 as before); levels 4-6 reach past the test
+    worlds' 14-23 m, 5 and 6 without an upper bound."""
+    assert [LEVELS[i].pair_dist[1] for i in range(3)] == [5.0, 10.0, 16.0]
+    assert LEVELS[3].pair_dist[1] >= 22.0
+    assert np.isinf(LEVELS[4].pair_dist[1]) and np.isinf(LEVELS[5].pair_dist[1])
+    pairs, n = np.asarray(bank.pairs), np.asarray(bank.n_pairs)
+    for lv in (4, 5):
+        s0 = int(bank.level_start[lv])
+        d = np.concatenate([np.hypot(*(pairs[w, :n[w], 2:] - pairs[w, :n[w], :2]).T)
+                            for w in range(s0, s0 + int(bank.level_count[lv]))])
+        assert d.max() > 19.0, (lv + 1, d.max())
+
+
+def test_goal_observation_covers_any_goal_in_the_arena():
+    """Any goal in a 20 x 20 m world (up to its 28.3 m diagonal) reads within [0, 1], and the
+    farthest read the same as the clip distance, which training reaches (test above)."""
+    from envs import numpy_ref
+    from envs.config import EnvConfig
+
+    cfg = EnvConfig()
+    far = numpy_ref.goal_features(cfg, (0.0, 0.0), 0.0, (20.0, 20.0))[0]
+    at_clip = numpy_ref.goal_features(cfg, (0.0, 0.0), 0.0, (cfg.goal_dist_clip, 0.0))[0]
+    assert far == at_clip == 1.0
+    assert cfg.goal_dist_clip <= np.hypot(20 - 1.5, 20 - 1.5)
+
+
+def test_pair_distance_picture(cfg, bank, tmp_path):
+    """`python -m envs.render --pair-distances` writes the histogram and its figures: every
+    level's pairs within its range, the six test worlds' distances as the layouts give them."""
+    import json
+
+    from envs.render import pair_distances
+
+    out, stats, tests = pair_distances(str(tmp_path / "pairs.png"), cfg=cfg, bank=bank)
+    assert (tmp_path / "pairs.png").stat().st_size > 10_000
+    saved = json.loads((tmp_path / "pairs.json").read_text())
+    assert saved["levels"] == stats and len(stats) == 6
+    for r, spec in zip(stats, LEVELS):
+        assert spec.pair_dist[0] <= r["min"] <= r["max"] <= spec.pair_dist[1]
+        assert r["pairs"] == int(np.asarray(bank.n_pairs)[
+            int(bank.level_start[r["level"] - 1]):][:int(bank.level_count[r["level"] - 1])].sum())
+    np.testing.assert_allclose(list(tests.values()), [22.63, 21.26, 14.0, 19.80, 17.89, 21.92],
+                               atol=0.01)
