@@ -194,3 +194,9 @@ def test_progress_over_an_episode_telescopes():
                                   d_prev=jnp.float32(a))[1]["progress"])
               for a, b in zip(path[:-1], path[1:]))
     assert math.isclose(got, 5.0 * (float(path[0]) - float(path[-1])), rel_tol=1e-4, abs_tol=1e-3)
+    # The weight is data (a sweep's traced value), not the config's constant.
+    lam = dict(reward.weights(cfg), lambda_progress=jnp.float32(2.0))
+    _, t = reward.reward(cfg, jnp.array(False), jnp.array(False), jnp.float32(0.0),
+                         jnp.float32(4.0), jnp.float32(3.0), jnp.float32(0.0), lam,
+                         d_prev=jnp.float32(4.5))
+    assert math.isclose(float(t["progress"]), 1.0, rel_tol=1e-6)
