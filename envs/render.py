@@ -190,7 +190,8 @@ def pair_distances(out: str, worlds: int = 64, seed: int = 0, cfg=None, bank=Non
                     ha="right", va="top", transform=ax.get_xaxis_transform())
         ax.axvline(cfg.goal_dist_clip, color="k", lw=1, ls=":",
                    label=f"observation clip ({cfg.goal_dist_clip:g} m)")
-        rng = f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f"from {lo:g} m, as far as the world allows"
+        rng = (f"{lo:g}-{hi:g} m" if np.isfinite(hi)
+               else f"from {lo:g} m, as far as the world allows")
         ax.set_title(f"Level {lv + 1}: {LEVELS[lv].name}\n{rng}", fontsize=8)
         ax.set_xlim(0, top)
         stats.append(dict(level=lv + 1, range_m=[lo, hi if np.isfinite(hi) else None],

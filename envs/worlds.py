@@ -160,8 +160,8 @@ def rasterise(cfg: EnvConfig, solid, discs, carve, blockers):
     return occ | grid.boxes_mask(X, Y, blockers)
 
 
-GOAL_CANDIDATES = 16  # (ours) goal candidate cells per stored pair
-RING = 0.5  # (ours) m: a pair's distance falls within about this much of its drawn target
+START_CANDIDATES, GOAL_CANDIDATES = 64, 512  # (ours) at least; 2P and 16P where more
+RING = 1.0  # (ours) m: a goal candidate's weight falls by e per this much beyond the target
 
 
 def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
@@ -169,47 +169,69 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
 
     Pairs are drawn by distance (ours): each of 2P slots draws a target distance uniformly in
     [lo, min(hi, the farthest candidate pair of this world)], takes a random start among the
-    2P start candidates that can reach it, and the goal among 16P goal candidates whose
-    distance from that start lies near the target (weight exp(-|d - target| / RING)). So the
-    stored distances spread evenly over the level's range as far as the world reaches, instead
-    of following the distance law of two uniform points (median about 7 m in a 20 m arena,
-    rarely above 18 m)."""
+    start candidates (random free cells and the free cells nearest the arena's corners) that
+    reach it, and a goal candidate at or beyond the target from that start (weight
+    exp(-(d - target) / RING)); the goal moves back along the line to the target distance
+    exactly, where that point is free too (in open space it is). So the stored distances
+    spread evenly over the level's range as far as the world reaches (corner to corner, about
+    26 m, in an open 20 m arena), instead of following the distance law of two uniform points
+    (median about 9.6 m in a 20 m arena, rarely above 18 m)."""
     c = cfg.cell_size
     clear = grid.body_clearance(occ, c)
     reach = grid.largest_component(clear >= cfg.robot_radius + 0.5 * c)
     cand = reach & (clear >= cfg.robot_radius + cfg.clearance)
     P = cfg.pairs_per_world
     X, Y = grid.cell_centres(cfg.grid_size, c)
-    k_pts, k_t, k_s, k_g = jax.random.split(key, 4)
-    score = jnp.where(cand, jax.random.gumbel(k_pts, cand.shape), -jnp.inf).reshape(-1)
-    n_s = 2 * P  # start candidates; the rest of the top-k are goal candidates
-    _, idx = jax.lax.top_k(score, min(cand.size, n_s + GOAL_CANDIDATES * P))
-    ok_pt = score[idx] > -jnp.inf
-    pts = jnp.stack([X.reshape(-1)[idx], Y.reshape(-1)[idx]], -1)
-    starts, goals = pts[:n_s], pts[n_s:]
-    both = ok_pt[:n_s, None] & ok_pt[None, n_s:]
-    d_sg = jnp.where(both, jnp.linalg.norm(starts[:, None] - goals[None], axis=-1), -jnp.inf)
-    far = d_sg.max(1)  # each start's farthest goal candidate (-inf: an invalid start)
-    lo, hi = float(pair_dist[0]), float(pair_dist[1])
-    top = jnp.clip(far.max(), lo, hi)
-    target = lo + (top - lo) * jax.random.uniform(k_t, (n_s,))
-    able = far[None, :] >= target[:, None]  # (slot, start): this start reaches the target
-    s_score = jnp.where(able, jax.random.gumbel(k_s, able.shape), -jnp.inf)
-    s_idx = jnp.where(able.any(1), jnp.argmax(s_score, 1), jnp.argmax(far))
-    g_score = -jnp.abs(d_sg[s_idx] - target[:, None]) / RING + jax.random.gumbel(
-        k_g, (n_s, goals.shape[0]))
-    g_idx = jnp.argmax(g_score, 1)
-    rand = jnp.concatenate([starts[s_idx], goals[g_idx]], -1)
-    rand_ok = jnp.isfinite(g_score.max(1))
 
     def in_cand(p):
         ij = jnp.clip((p / c).astype(jnp.int32), 0, cfg.grid_size - 1)
         return cand[ij[..., 1], ij[..., 0]]
 
+    # The candidates' scores from `key` itself, as until ccf13c3: the first P candidates, where
+    # dynamic discs start, are the cells they were, so the test worlds' discs are unchanged.
+    k_t, k_s, k_g = jax.random.split(jax.random.fold_in(key, 1), 3)
+    score = jnp.where(cand, jax.random.gumbel(key, cand.shape), -jnp.inf).reshape(-1)
+    n_slot = 2 * P
+    n_s = max(n_slot, START_CANDIDATES)  # start candidates; the rest of the top-k are goals'
+    _, idx = jax.lax.top_k(score, min(cand.size, n_s + max(16 * P, GOAL_CANDIDATES)))
+    ok_pt = score[idx] > -jnp.inf
+    pts = jnp.stack([X.reshape(-1)[idx], Y.reshape(-1)[idx]], -1)
+    # Both lists also hold the free cell nearest each corner of the arena, so that the world's
+    # farthest pairs (corner to corner) are among the candidates, not only near them.
+    S = cfg.grid_size * c
+    cxy = jnp.stack([X.reshape(-1), Y.reshape(-1)], -1)
+    corner = jnp.array([[0.0, 0.0], [S, 0.0], [0.0, S], [S, S]])
+    near = jnp.where(cand.reshape(-1)[None],
+                     -jnp.linalg.norm(cxy[None] - corner[:, None], axis=-1), -jnp.inf)
+    c_idx = jnp.argmax(near, 1)
+    c_ok, c_pts = near[jnp.arange(4), c_idx] > -jnp.inf, cxy[c_idx]
+    starts = jnp.concatenate([pts[:n_s], c_pts])
+    goals = jnp.concatenate([pts[n_s:], c_pts])
+    s_ok = jnp.concatenate([ok_pt[:n_s], c_ok])
+    both = s_ok[:, None] & jnp.concatenate([ok_pt[n_s:], c_ok])[None]
+    d_sg = jnp.where(both, jnp.linalg.norm(starts[:, None] - goals[None], axis=-1), -jnp.inf)
+    far = d_sg.max(1)  # each start's farthest goal candidate (-inf: an invalid start)
+    lo, hi = float(pair_dist[0]), float(pair_dist[1])
+    top = jnp.clip(far.max(), lo, hi)
+    target = lo + (top - lo) * jax.random.uniform(k_t, (n_slot,))
+    able = far[None, :] >= target[:, None]  # (slot, start): this start reaches the target
+    s_score = jnp.where(able, jax.random.gumbel(k_s, able.shape), -jnp.inf)
+    s_idx = jnp.where(able.any(1), jnp.argmax(s_score, 1), jnp.argmax(far))
+    over = d_sg[s_idx] - target[:, None]  # goal candidates at or beyond the target
+    g_score = jnp.where(over >= 0, -over / RING + jax.random.gumbel(k_g, over.shape), -jnp.inf)
+    g_idx = jnp.argmax(g_score, 1)
+    s, g = starts[s_idx], goals[g_idx]
+    step = g - s  # back along the line to the target distance, where that point is free
+    exact = s + step * (target / jnp.maximum(jnp.linalg.norm(step, axis=-1), 1e-6))[:, None]
+    g = jnp.where(in_cand(exact)[:, None], exact, g)
+    rand = jnp.concatenate([s, g], -1)
+    rand_ok = jnp.isfinite(g_score.max(1))
+
     anchor_ok = in_cand(anchors[:, :2]) & in_cand(anchors[:, 2:])
     allp = jnp.concatenate([anchors, rand], 0)
     dist = jnp.linalg.norm(allp[:, :2] - allp[:, 2:], axis=-1)
-    ok = jnp.concatenate([anchor_ok, rand_ok]) & (dist >= lo) & (dist <= hi)
+    ok = (jnp.concatenate([anchor_ok, rand_ok]) & (dist >= lo) & (dist <= hi)
+          & (dist > cfg.goal_radius))  # never a pair whose start reaches its goal
     order = jnp.argsort(~ok, stable=True)[:P]
     return dict(occ=occ.astype(jnp.uint8), field=grid.pack_field(occ, clear, c),
                 pairs=allp[order], n_pairs=jnp.minimum(ok.sum(), P).astype(jnp.int32),

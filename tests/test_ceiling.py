@@ -39,7 +39,8 @@ def test_rates_and_ceiling_from_the_planners_outcomes(monkeypatch):
     p = res["planners"]
     assert (p["far"]["success"]["value"], p["far"]["timeout"]["value"],
             p["far"]["collision"]["value"]) == (0.5, 0.25, 0.25)
-    assert (p["rrt_star_dwa"]["success"]["count"], p["rrt_star_dwa"]["collision"]["count"]) == (2, 1)
+    rrt = p["rrt_star_dwa"]
+    assert (rrt["success"]["count"], rrt["collision"]["count"]) == (2, 1)
     assert res["ceiling"]["count"] == 3 and res["ceiling"]["value"] == 0.75
     assert [(e["world"], e["pair"]) for e in res["failures"]] == [(0, 0), (1, 0), (1, 1)]
     for e in res["failures"]:

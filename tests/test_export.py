@@ -330,7 +330,8 @@ def test_policy_files_without_a_clip_keep_the_old_observation():
     mod = tp.ScanPolicy(cfg)
     ranges, angles = torch.full((360,), 5.0), torch.as_tensor(lidar.beam_angles(360))
     for d, want in ((12.0, 1.2), (29.0, 2.9), (40.0, 3.0)):
-        assert float(mod.state(ranges, angles, 0.0, 0.0, d, 0.0)[-2]) == pytest.approx(want, abs=1e-6)
+        got = float(mod.state(ranges, angles, 0.0, 0.0, d, 0.0)[-2])
+        assert got == pytest.approx(want, abs=1e-6)
     new = tp.ScanPolicy(ex.policy_config(agent_cfg, EnvConfig()))
     assert float(new.state(ranges, angles, 0.0, 0.0, 40.0, 0.0)[-2]) == 1.0
 

@@ -156,11 +156,10 @@ def test_later_levels_reach_across_the_arena_early_ones_stay_short(bank):
     assert LEVELS[3].pair_dist[1] >= 22.0
     assert np.isinf(LEVELS[4].pair_dist[1]) and np.isinf(LEVELS[5].pair_dist[1])
     pairs, n = np.asarray(bank.pairs), np.asarray(bank.n_pairs)
-    for lv in (4, 5):
-        s0 = int(bank.level_start[lv])
-        d = np.concatenate([np.hypot(*(pairs[w, :n[w], 2:] - pairs[w, :n[w], :2]).T)
-                            for w in range(s0, s0 + int(bank.level_count[lv]))])
-        assert d.max() > 19.0, (lv + 1, d.max())
+    s0, s1 = int(bank.level_start[4]), int(bank.level_start[5] + bank.level_count[5])
+    d = np.concatenate([np.hypot(*(pairs[w, :n[w], 2:] - pairs[w, :n[w], :2]).T)
+                        for w in range(s0, s1)])  # levels 5 and 6: 4 worlds, 32 pairs
+    assert d.max() > 20.0 and (d >= 14.0).mean() > 0.3, np.sort(d)  # until ccf13c3: <= 18 m
 
 
 def test_goal_observation_covers_any_goal_in_the_arena():
@@ -193,3 +192,14 @@ def test_pair_distance_picture(cfg, bank, tmp_path):
             int(bank.level_start[r["level"] - 1]):][:int(bank.level_count[r["level"] - 1])].sum())
     np.testing.assert_allclose(list(tests.values()), [22.63, 21.26, 14.0, 19.80, 17.89, 21.92],
                                atol=0.01)
+
+
+def test_test_worlds_moving_discs_start_where_they_did(test_bank):
+    """The pair sampler draws its own randomness apart from the candidate cells, whose first
+    ones are where dynamic discs start: T5's and T6's moving discs start where they did at
+    ccf13c3, so test figures stay comparable across the change of the training pairs."""
+    t5 = [[10.25, 10.25], [1.05, 11.15], [17.45, 16.35], [2.75, 8.55], [19.15, 17.05], [9.85, 5.75]]
+    t6 = [[11.55, 11.15], [1.05, 11.15], [2.75, 8.55], [13.45, 18.35], [3.15, 6.05], [12.45, 4.75]]
+    spawn = np.asarray(test_bank.spawn)
+    np.testing.assert_allclose(spawn[4, :6], t5, atol=1e-4)
+    np.testing.assert_allclose(spawn[5, :6], t6, atol=1e-4)
