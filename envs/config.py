@@ -50,8 +50,8 @@ class EnvConfig:
     max_steps: Tuple[int, ...] = (300, 450, 500, 600, 700, 900)  # per level, original code
     eval_max_steps: int = 1000  # paper IV-A
     # (ours) Observation of the goal distance: min(d_t, goal_dist_clip) / goal_dist_scale, in
-    # [0, 1]. Levels 4-6 draw start-goal pairs up to 22 m and about 25 m apart (envs/worlds.py),
-    # 5% of levels 5-6's beyond the clip, so every value the observation can take, for any goal
+    # [0, 1]. Levels 4-6 draw start-goal pairs up to 22 m and about 26 m apart (envs/worlds.py),
+    # 14% of levels 5-6's beyond the clip, so every value the observation can take, for any goal
     # in a 20 x 20 m world (28.3 m diagonal) or a farther one elsewhere, is one that training
     # shows. Until ccf13c3: d_t / 10, clipped at 3, of which training saw at most 1.8.
     goal_dist_scale: float = 23.0
