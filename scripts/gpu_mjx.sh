@@ -1,5 +1,11 @@
 #!/usr/bin/env bash
 # One device call: the MJX sim-to-sim evaluation of a policy, then MJX vs kinematic throughput.
+# The GPU machine lacks mujoco: fetch its wheels here once (Python 3.12, x86-64, 37 MB) and
+# carry .whl (ignored by git) with the device call; gpu_round.sh installs them:
+#   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
+#     --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
+#     --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .whl \
+#     mujoco==3.17.0 mujoco-mjx==3.17.0 glfw pyopengl websockets trimesh
 # Usage (repo root, mujoco and mujoco-mjx 3.17.0 importable, e.g. from carried wheels):
 #   bash scripts/gpu_mjx.sh OUTDIR POLICY_DIR
 # Writes to OUTDIR (6 files): run.log, results.json, results.md (with the side-by-side table),
