@@ -281,6 +281,21 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
     return out
 
 
+def _time_chunk(tr, seed: int, reps: int):
+    """(median seconds of a training chunk past the replay's warm-up, compile seconds)."""
+    ts = tr.init(jax.random.PRNGKey(seed))
+    t = time.perf_counter()
+    c = tr.jit_chunk().lower(ts, tr.bank).compile()
+    comp = time.perf_counter() - t
+    ts, _ = _sync(c(ts, tr.bank))
+    secs = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        ts, _ = _sync(c(ts, tr.bank))
+        secs.append(time.perf_counter() - t)
+    return float(np.median(secs)), comp
+
+
 def bench_parallel(config="ctsac_gpu", overrides=(), devices=(1,), reps=5):
     """Training-chunk throughput of the plain single-device program beside the data-parallel
     one (parallel.py) on meshes of `devices` devices (1: the overhead of the sharded path
@@ -294,17 +309,7 @@ def bench_parallel(config="ctsac_gpu", overrides=(), devices=(1,), reps=5):
     out = dict(device=_device_name(), parallel=[])
     for n in (0, *devices):
         tr = base if n == 0 else Trainer(cfg, bank=base.bank, mesh=parallel.make_mesh(n))
-        ts = tr.init(jax.random.PRNGKey(cfg.train.seed))
-        t = time.perf_counter()
-        c = tr.jit_chunk().lower(ts, tr.bank).compile()
-        comp = time.perf_counter() - t
-        ts, _ = _sync(c(ts, tr.bank))  # past the replay's warm-up
-        secs = []
-        for _ in range(reps):
-            t = time.perf_counter()
-            ts, _ = _sync(c(ts, tr.bank))
-            secs.append(time.perf_counter() - t)
-        sec = float(np.median(secs))
+        sec, comp = _time_chunk(tr, cfg.train.seed, reps)
         row = dict(path="plain" if n == 0 else f"sharded x{n}", robots=tr.N,
                    batch=cfg.agent.batch_size, env_steps_per_s=tr.steps_per_chunk() / sec,
                    updates_per_s=cfg.train.chunk_rounds * cfg.train.grad_steps / sec,
@@ -313,7 +318,6 @@ def bench_parallel(config="ctsac_gpu", overrides=(), devices=(1,), reps=5):
             row["vs_plain"] = out["parallel"][0]["ms_per_chunk"] / row["ms_per_chunk"]
         out["parallel"].append(row)
         print(json.dumps(row), flush=True)
-        del ts, c
     return out
 
 
@@ -338,22 +342,11 @@ def bench_loop(config="ctsac_gpu", overrides=(), reps=3):
         c = config_mod.validate(config_mod.apply_overrides(cfg, ov))
         tr = Trainer(c, bank=None if base is None else base.bank)
         base = base or tr
-        ts = tr.init(jax.random.PRNGKey(t.seed))
-        t0 = time.perf_counter()
-        f = tr.jit_chunk().lower(ts, tr.bank).compile()
-        comp = time.perf_counter() - t0
-        ts, _ = _sync(f(ts, tr.bank))  # past the replay's warm-up
-        ts_list = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            ts, _ = _sync(f(ts, tr.bank))
-            ts_list.append(time.perf_counter() - t0)
-        secs[name] = float(np.median(ts_list))
+        secs[name], comp = _time_chunk(tr, t.seed, reps)
         out["loop"].append(dict(part=name, robots=tr.N, ms_per_iteration=1000 * secs[name] / iters,
                                 robot_steps_per_s=tr.steps_per_chunk() / secs[name],
                                 compile_s=comp))
         print(json.dumps(out["loop"][-1]), flush=True)
-        del ts, f
     env = NavEnv(cfg.env, base.bank)
     reset = jax.jit(jax.vmap(env.reset_with, in_axes=(None, 0, None)))
     st = _sync(reset(base.bank, jax.random.split(jax.random.PRNGKey(1), base.N),
