@@ -22,6 +22,7 @@ from ctsac_jax.trainer import Trainer  # noqa: E402
 OVERRIDES = ["train.num_envs=8", "agent.batch_size=32", "train.chunk_rounds=50",
              "train.learning_starts=408", "env.goal_radius=1.6", "env.max_steps=20,20,20,20,20,20",
              "curriculum.beta=0.05", "curriculum.window=4", "curriculum.min_episodes=2",
+             "curriculum.estimate=rate",  # the point estimate passes on these few episodes
              "agent.network=mlp", "agent.critic_network=mlp"]
 
 

@@ -124,7 +124,9 @@ def test_acting_equals_learning_on_a_robots_real_history():
 
     cfg = C.validate(C.apply_overrides(C.load("smoke"), [
         "agent.history=4", "train.num_envs=4", "train.learning_starts=0",
-        "train.replay_capacity=400"]))
+        "train.replay_capacity=400",
+        # episodes of 10 steps: new episodes start inside windows whether or not robots collide
+        "env.max_steps=10,10,10,10,10,10"]))
     tr = Trainer(cfg)
     ts = tr.init(jax.random.PRNGKey(3))
     ts = ts.replace(agent=ts.agent.replace(actor=jax.tree.map(  # a policy far from uniform
