@@ -10,15 +10,13 @@ beam angles (envs.lidar.beam_angles). Planners see only pose, goal and scans.
 """
 
 from ctsac_jax.planners.dwa import DWA, DWAParams
-from ctsac_jax.planners.episode import env_functions, run_episode
+from ctsac_jax.planners.episode import PLANNERS, env_functions, run_episode
 from ctsac_jax.planners.far import FARParams, FARPlanner
 from ctsac_jax.planners.follower import FollowParams, PathFollower
 from ctsac_jax.planners.grid_search import GridGraph, grid_path
 from ctsac_jax.planners.observed_map import MapParams, ObservedMap
 from ctsac_jax.planners.rrt_star import RRTParams, rrt_star, shortcut
 from ctsac_jax.planners.rrt_star_dwa import RRTStarDWA
-
-PLANNERS = {RRTStarDWA.name: RRTStarDWA, FARPlanner.name: FARPlanner}
 
 __all__ = ["PLANNERS", "run_episode", "env_functions", "RRTStarDWA", "FARPlanner", "DWA",
            "DWAParams", "FARParams", "FollowParams", "MapParams", "ObservedMap", "PathFollower",

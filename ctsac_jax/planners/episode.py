@@ -11,8 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ctsac_jax.planners.far import FARPlanner
+from ctsac_jax.planners.rrt_star_dwa import RRTStarDWA
 from envs import lidar
 
+PLANNERS = {RRTStarDWA.name: RRTStarDWA, FARPlanner.name: FARPlanner}
 _FNS = {}
 SCAN_SALT = 0x5CA9  # separates the planner's scan noise stream from the episode key
 
@@ -51,8 +54,6 @@ def run_episode(name, env, bank, world, key, max_steps, seed=0, planner=None):
 
     `planner` may pass a ready instance (e.g. with non-default parameters) instead of building
     PLANNERS[name](env.cfg, seed)."""
-    from ctsac_jax.planners import PLANNERS
-
     cfg = env.cfg
     if planner is None:
         planner = PLANNERS[name](cfg, seed)
