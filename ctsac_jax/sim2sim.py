@@ -1,7 +1,7 @@
 """Sim-to-sim check: a trained policy on the test worlds in MJX physics (envs/mjx_env.py) at each
 floor friction x motor limit, beside its kinematic evaluation.
 
-The MJX runs use the same per-world keys as the kinematic ones (ctsac_jax.evaluate.evaluate), so
+The MJX runs use the same per-world keys as the kinematic ones (ctsac_jax.rollout.evaluate), so
 run i of a world has the same start, goal, sensor noise, delays and dynamic discs in every
 simulator and setting: the runs differ only in how the robot moves. All worlds, settings and
 runs go through one jitted, vmapped rollout (friction and motor limit are data of the bank's
@@ -17,7 +17,7 @@ import time
 import jax
 import numpy as np
 
-from ctsac_jax import evaluate as ev
+from ctsac_jax import rollout
 
 DEFAULT_FRICTIONS = "0.3,1.0"
 DEFAULT_MOTOR_LIMITS = "0.02,1.5"
@@ -44,7 +44,7 @@ def variant_name(policy: str, friction: float, motor_limit: float) -> str:
 
 def run_layout(n_worlds: int, n_settings: int, runs: int, seed: int):
     """(tiled world of each run, its key) for all worlds x settings x runs, in that order. The
-    keys of world w are the kinematic evaluation's (evaluate.evaluate) for every setting."""
+    keys of world w are the kinematic evaluation's (rollout.evaluate) for every setting."""
     per_world = [np.asarray(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), w),
                                              runs)) for w in range(n_worlds)]
     keys = np.concatenate([per_world[w] for w in range(n_worlds) for _ in range(n_settings)])
@@ -68,8 +68,9 @@ def evaluate_mjx(method, cfg, bank, frictions, motor_limits, runs: int, max_step
     tiled, combos = tile_physics(env.bank, frictions, motor_limits)
     W, C = bank.n_worlds, len(combos)
     worlds, keys = run_layout(W, C, runs, seed)
-    out, trajs = ev.rollout_policy(env, tiled, worlds, method.agent, method.params,
-                                   jax.numpy.asarray(keys), max_steps, method.cfg.agent.history)
+    out, trajs = rollout.rollout_policy(env, tiled, worlds, method.agent, method.params,
+                                        jax.numpy.asarray(keys), max_steps,
+                                        method.cfg.agent.history)
     seconds = round(time.time() - t0, 1)
     methods, traj_out = {}, {}
     for c, (mu, tau) in enumerate(combos):
@@ -79,9 +80,9 @@ def evaluate_mjx(method, cfg, bank, frictions, motor_limits, runs: int, max_step
             idx = runs_of(C, runs, w, c)
             o = {k: v[idx] for k, v in out.items()}
             outs.append(o)
-            per_world.append(ev.summarize(o))
+            per_world.append(rollout.summarize(o))
             traj_out[(name, w)] = ([trajs[i] for i in idx], o["success"] > 0, o["collision"] > 0)
-        methods[name] = dict(per_world=per_world, overall=ev.summarize(ev._pool(outs)),
+        methods[name] = dict(per_world=per_world, overall=rollout.summarize(rollout.pool(outs)),
                              seconds=seconds, source=method.path, sim="mjx", friction=mu,
                              motor_limit=tau, policy=method.name)
         if progress:
@@ -131,7 +132,7 @@ def plot(res, out: str):
     fig, axes = plt.subplots(len(infos), 2, figsize=(max(8, 1.8 * W + 3), 3.8 * len(infos)),
                              squeeze=False)
     for row, info in zip(axes, infos):
-        ev.bar_panels(row, res, [info["kinematic"]] + info["variants"])
+        rollout.bar_panels(row, res, [info["kinematic"]] + info["variants"])
         row[0].set_title(f"{info['policy']}: kinematic vs MJX", fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=110)

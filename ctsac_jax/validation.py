@@ -6,8 +6,8 @@ train.run evaluates the current policy on
   (those levels draw pairs out to across the arena), from a key no training bank is drawn from;
 - the six test worlds (envs/test_worlds.py), for the record only: they select nothing.
 
-Both banks run in one jitted, vmapped rollout of ctsac_jax/evaluate.py (`_make_rollout`, compiled
-once per run), train.val_episodes runs a world of at most train.val_max_steps steps
+Both banks run in one jitted, vmapped rollout of ctsac_jax/rollout.py (`compiled_rollout`,
+compiled once per run), train.val_episodes runs a world of at most train.val_max_steps steps
 (0: env.eval_max_steps, the paper's 1000), with fixed keys: run r of a bank's world w uses the key
 `python -m ctsac_jax.evaluate` (seed 0) gives it, so a figure changes between validations only
 because the policy did, and test/T1..T6 are what evaluate reports for the same policy, runs and
@@ -136,7 +136,7 @@ class Validation:
     """The banks, the compiled rollout and the best policy of one training run."""
 
     def __init__(self, cfg, agent, run_dir: str, primary: bool = True):
-        from ctsac_jax.evaluate import _concat_banks
+        from ctsac_jax.rollout import concat_banks
         from envs.nav_env import NavEnv
         from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
@@ -148,7 +148,7 @@ class Validation:
         self.test_bank = build_test_bank(cfg.env)
         self.test_names = list(TEST_WORLD_NAMES)
         self.n_val = self.val_bank.n_worlds
-        self.bank = _concat_banks([self.val_bank, self.test_bank])
+        self.bank = concat_banks([self.val_bank, self.test_bank])
         self.env = NavEnv(cfg.env, self.bank, episode_steps=self.max_steps)
         self.hashes = occupancy_hashes(self.val_bank)
         n_test = self.test_bank.n_worlds
@@ -176,9 +176,9 @@ class Validation:
     # ---- the evaluation ---------------------------------------------------------------------
     def compile(self, actor):
         """Compiles the rollout for this actor's shapes (once per run)."""
-        from ctsac_jax.evaluate import _compiled_rollout
+        from ctsac_jax.rollout import compiled_rollout
 
-        f = _compiled_rollout(self.env, self.agent, self.max_steps, self.cfg.agent.history)
+        f = compiled_rollout(self.env, self.agent, self.max_steps, self.cfg.agent.history)
         self._rollout = f.lower(self.bank, jnp.asarray(self.world), self._local(actor),
                                 self.keys).compile()
 

@@ -11,6 +11,7 @@ from run_folders import write_run
 
 from ctsac_jax import config as C
 from ctsac_jax import evaluate as E
+from ctsac_jax import rollout as R
 from ctsac_jax import stats
 
 
@@ -34,7 +35,7 @@ def test_summary_counts_outcomes():
     out = dict(success=np.array([1, 1, 0, 0.]), collision=np.array([0, 0, 1, 0.]),
                timeout=np.array([0, 0, 0, 1.]), steps=np.array([10, 20, 5, 100.]),
                time_to_goal=np.array([1.0, 2.0, 0, 0]), path_length=np.array([3, 4, 1, 9.]))
-    s = E.summarize(out)
+    s = R.summarize(out)
     assert s["SR"]["value"] == 0.5 and s["collision_rate"]["value"] == 0.25
     assert s["time_to_goal_s"]["value"] == 1.5 and s["SET_s"]["value"] == 3.0
     assert s["path_length_m"]["value"] == 3.5
@@ -70,7 +71,7 @@ def test_runs_share_start_and_goal_but_differ_in_seed(run_dir):
     from envs.test_worlds import build_test_bank
     from envs.nav_env import NavEnv
 
-    m = E.PolicyMethod(run_dir)
+    m = R.PolicyMethod(run_dir)
     bank = build_test_bank(m.cfg.env)
     env = NavEnv(m.cfg.env, bank, episode_steps=30)
     keys = jax.random.split(jax.random.PRNGKey(0), 4)

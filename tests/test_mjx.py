@@ -165,7 +165,7 @@ def test_mjx_runs_reuse_the_kinematic_draws_and_settings_tile_the_bank():
 
     W, C, R = 3, 4, 5
     worlds, keys = sim2sim.run_layout(W, C, R, seed=7)
-    for w in range(W):  # the keys evaluate.evaluate gives world w's runs, at every setting
+    for w in range(W):  # the keys rollout.evaluate gives world w's runs, at every setting
         kin = np.asarray(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(7), w), R))
         for c in range(C):
             idx = sim2sim.runs_of(C, R, w, c)
@@ -188,12 +188,12 @@ def test_mjx_runs_reuse_the_kinematic_draws_and_settings_tile_the_bank():
 
 
 def test_side_by_side_table_and_plot(tmp_path):
-    from ctsac_jax import evaluate as E, sim2sim
+    from ctsac_jax import rollout as R, sim2sim
 
     def entry(success, times):
         n = len(success)
         s = np.asarray(success, float)
-        return E.summarize(dict(success=s, collision=1 - s, timeout=np.zeros(n),
+        return R.summarize(dict(success=s, collision=1 - s, timeout=np.zeros(n),
                                 steps=np.full(n, 10.0), path_length=np.ones(n),
                                 time_to_goal=np.asarray(times, float) * s))
 

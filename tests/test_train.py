@@ -156,7 +156,7 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
 
 def _level1_success(trainer, agent_state, runs=48, steps=300):
     """Deterministic success rate on the training bank's level-1 world, from its stored pairs."""
-    from ctsac_jax.evaluate import rollout_policy
+    from ctsac_jax.rollout import rollout_policy
     from envs.nav_env import NavEnv
 
     env = NavEnv(trainer.cfg.env, trainer.bank, episode_steps=steps)

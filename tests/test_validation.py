@@ -53,7 +53,7 @@ def test_validation_is_deterministic_and_test_worlds_match_evaluate(tmp_path):
     """The same actor gives the same runs (fixed keys: a random heading and sensor noise per
     run, so different keys would change the path lengths), and each test world's runs are
     those `evaluate` gives that world at its seed 0 with the same runs and steps."""
-    from ctsac_jax.evaluate import _Recorder, evaluate, rollout_policy
+    from ctsac_jax.rollout import Recorder, evaluate, rollout_policy
     from ctsac_jax.trainer import make_agent
 
     cfg = smoke(tmp_path, "train.val_episodes=2", "train.val_every=1")
@@ -72,7 +72,7 @@ def test_validation_is_deterministic_and_test_worlds_match_evaluate(tmp_path):
             return rollout_policy(env, bank, world, agent, actor, keys, max_steps,
                                   cfg.agent.history)
 
-    rec = _Recorder(Method())
+    rec = Recorder(Method())
     evaluate([rec], cfg.env, runs=2, max_steps=20, progress=False)
     for w, out in enumerate(rec.outs):
         mine = val.world == val.n_val + w
