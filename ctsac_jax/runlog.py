@@ -44,6 +44,80 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
     return rec
 
 
+class NonFinite(RuntimeError):
+    """A chunk's statistics hold a non-finite value: `what` went non-finite first, at env step
+    `at` (the chunk's last where the statistics do not tell)."""
+
+    def __init__(self, what: str, at: int):
+        super().__init__(f"non-finite {what} at {at:,} env steps")
+        self.what, self.at = what, at
+
+
+def first_non_finite(st: dict, loss_keys, steps_per_iteration: int):
+    """(what, env step) of the first non-finite quantity of a chunk's statistics, or None.
+    A NaN spreads within the chunk (a NaN loss makes NaN parameters, then NaN actions and
+    observations), so the quantity named is the one that went non-finite first; at the same
+    iteration the order is observations, rewards, losses (an update reads that iteration's
+    observations and rewards); parameters that went non-finite with every loss finite last."""
+    from ctsac_jax.trainer import NEVER
+
+    found = []
+    for i, (k, what) in enumerate((("obs", "observations"), ("reward", "rewards"))):
+        at = int(st[f"nonfinite_{k}_at"])
+        if at != NEVER:
+            found.append((at, i, what))
+    at = min(int(st[f"nonfinite_{k}_at"]) for k in loss_keys)
+    if at != NEVER:
+        found.append((at, 2, "loss " + ", ".join(
+            k for k in loss_keys if int(st[f"nonfinite_{k}_at"]) == at)))
+    if found:
+        at, _, what = min(found)
+        return what, at * steps_per_iteration
+    if float(st["nonfinite_params"]) > 0:
+        return "network parameters or optimiser state", None
+    return None
+
+
+class ChunkBook:
+    """The host's bookkeeping of one agent between chunks, the same for train.run and
+    sweep.run: each chunk's record (chunk_record), the check that its statistics are finite,
+    and the stage changes with their times.
+
+    stage_times: [{stage, env_steps, CLOCK}] (CLOCK: "time_s" in train.run, seconds of the
+    training loop; "wall_s" in sweep.run, seconds from the command's start), extended in place;
+    an empty list starts with the agent's stage and env steps now, at 0 s."""
+
+    def __init__(self, loss_keys, steps_per_iteration: int, stage_times: list, stage: int,
+                 env_steps: int, clock: str = "time_s"):
+        self.loss_keys, self.per_iteration = tuple(loss_keys), int(steps_per_iteration)
+        self.stage_times, self.clock = stage_times, clock
+        if not stage_times:
+            stage_times.append({"stage": int(stage), "env_steps": int(env_steps), clock: 0.0})
+
+    @property
+    def stage(self) -> int:
+        return self.stage_times[-1]["stage"]
+
+    def record(self, st: dict, env_steps: int, updates: int, elapsed: float) -> dict:
+        """The chunk's record; raises NonFinite where its statistics hold a non-finite value."""
+        rec = chunk_record(st, env_steps, updates, elapsed, self.loss_keys)
+        bad = first_non_finite(st, self.loss_keys, self.per_iteration)
+        if bad:
+            what, at = bad
+            raise NonFinite(what, rec["env_steps"] if at is None else at)
+        return rec
+
+    def stage_change(self, rec: dict, t: float):
+        """The stage before this chunk's where the chunk changed it (noted at time t), else
+        None."""
+        prev = self.stage
+        if rec["stage"] == prev:
+            return None
+        self.stage_times.append({"stage": rec["stage"], "env_steps": rec["env_steps"],
+                                 self.clock: round(t, 1)})
+        return prev
+
+
 class RunLog:
     """metrics.jsonl, TensorBoard and the console bar of a run. With a wall-clock budget
     (max_minutes > 0, measured from t0, the run's start, as train.run stops on it) the bar

@@ -117,7 +117,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     import numpy as np
 
     from ctsac_jax.checkpoint import Checkpointer
-    from ctsac_jax.runlog import chunk_record, plot_curves
+    from ctsac_jax.runlog import ChunkBook, NonFinite, plot_curves
 
     t_start = time.time() if t_start is None else t_start
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
@@ -139,8 +139,10 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     tr = sw.trainer
     per_chunk = tr.steps_per_chunk()
     recs = [[] for _ in cfgs]
-    stage_times = [[dict(stage=int(base.curriculum.start_stage), wall_s=0.0, env_steps=0)]
-                   for _ in cfgs]
+    stage_times = [[] for _ in cfgs]
+    stage0, steps0 = (np.asarray(jax.device_get(x)) for x in (ts.cur.stage, ts.env_steps))
+    books = [ChunkBook(tr.loss_keys, tr.N, stage_times[i], stage0[i], steps0[i], clock="wall_s")
+             for i in range(len(cfgs))]
     files = [open(os.path.join(d, "metrics.jsonl"), "w") for d in dirs]
     status = "budget"
     try:
@@ -150,13 +152,24 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
             wall = time.time() - t_start
             steps = np.asarray(jax.device_get(ts.env_steps))
             upd = np.asarray(jax.device_get(ts.updates))
-            for i in range(len(cfgs)):
-                rec = chunk_record({k: v[i] for k, v in st.items()}, int(steps[i]), int(upd[i]),
-                                   wall, tr.loss_keys)
+            chunk, bad = [], []
+            for i, book in enumerate(books):  # every agent checked before any is logged
+                try:
+                    chunk.append(book.record({k: v[i] for k, v in st.items()}, int(steps[i]),
+                                             int(upd[i]), wall))
+                except NonFinite as e:
+                    bad.append((i, e))
+            if bad:
+                i, e = bad[0]
+                others = f" (and {len(bad) - 1} other agents)" if len(bad) > 1 else ""
+                for f in files:
+                    f.close()
+                raise SystemExit(f"error: {e} in {os.path.basename(dirs[i])} ({labels[i]})"
+                                 f"{others}; sweep stopped, this chunk not logged, no policy "
+                                 f"written")
+            for i, rec in enumerate(chunk):
                 rec["wall_s"] = round(wall, 2)
-                if rec["stage"] != stage_times[i][-1]["stage"]:
-                    stage_times[i].append(dict(stage=rec["stage"], wall_s=round(wall, 1),
-                                               env_steps=rec["env_steps"]))
+                books[i].stage_change(rec, wall)
                 recs[i].append(rec)
                 files[i].write(json.dumps(rec) + "\n")
                 files[i].flush()

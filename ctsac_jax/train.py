@@ -23,36 +23,7 @@ import numpy as np
 from ctsac_jax import config as config_mod, parallel
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
-from ctsac_jax.runlog import RunLog, chunk_record, plot_curves
-
-
-class NonFinite(RuntimeError):
-    pass
-
-
-def first_non_finite(st: dict, loss_keys, steps_per_iteration: int):
-    """(what, env step) of the first non-finite quantity of a chunk's statistics, or None.
-    A NaN spreads within the chunk (a NaN loss makes NaN parameters, then NaN actions and
-    observations), so the quantity named is the one that went non-finite first; at the same
-    iteration the order is observations, rewards, losses (an update reads that iteration's
-    observations and rewards); parameters that went non-finite with every loss finite last."""
-    from ctsac_jax.trainer import NEVER
-
-    found = []
-    for i, (k, what) in enumerate((("obs", "observations"), ("reward", "rewards"))):
-        at = int(st[f"nonfinite_{k}_at"])
-        if at != NEVER:
-            found.append((at, i, what))
-    at = min(int(st[f"nonfinite_{k}_at"]) for k in loss_keys)
-    if at != NEVER:
-        found.append((at, 2, "loss " + ", ".join(
-            k for k in loss_keys if int(st[f"nonfinite_{k}_at"]) == at)))
-    if found:
-        at, _, what = min(found)
-        return what, at * steps_per_iteration
-    if float(st["nonfinite_params"]) > 0:
-        return "network parameters or optimiser state", None
-    return None
+from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves
 
 
 def truncate_metrics(path: str, chunks: int):
@@ -163,9 +134,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     log = RunLog(log_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
                  max_minutes=cfg.train.max_minutes, t0=t_start)
     stage_times = progress["stage_times"]
-    prev_stage = int(ts.cur.stage)
-    if not stage_times:
-        stage_times.append(dict(stage=prev_stage, env_steps=int(ts.env_steps), time_s=0.0))
+    book = ChunkBook(trainer.loss_keys, trainer.N, stage_times, int(ts.cur.stage),
+                     int(ts.env_steps))
     elapsed0 = progress["elapsed_s"]
     t_loop = time.time()
     status, last_good = "budget", progress["chunks"]
@@ -189,15 +159,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             dt = time.time() - t_chunk
             progress["chunks"] += 1
             elapsed = elapsed0 + time.time() - t_loop
-            rec = chunk_record(st, int(ts.env_steps), int(ts.updates), elapsed, trainer.loss_keys)
-            bad = first_non_finite(st, trainer.loss_keys, trainer.N)
-            if bad:
-                what, at = bad
-                where = (f"the last good checkpoint is {ckpt.latest()} in {ckpt.dir}"
-                         if ckpt.latest() is not None else "no checkpoint was written")
-                raise NonFinite(
-                    f"non-finite {what} at {at if at is not None else rec['env_steps']:,} env "
-                    f"steps; training stopped, this chunk not saved; {where}")
+            rec = book.record(st, int(ts.env_steps), int(ts.updates), elapsed)
             if val and progress["chunks"] % cfg.train.val_every == 0:
                 try:
                     rec.update(val(trainer.agent.policy_params(ts.agent), progress["chunks"],
@@ -207,12 +169,10 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                 except KeyboardInterrupt:  # the chunk is still logged and checkpointed
                     status = "interrupted"
             log.write(rec, trainer.steps_per_chunk() / dt)
-            if rec["stage"] != prev_stage:
-                stage_times.append(dict(stage=rec["stage"], env_steps=rec["env_steps"],
-                                        time_s=round(elapsed, 1)))
+            prev_stage = book.stage_change(rec, elapsed)
+            if prev_stage is not None:
                 log.message(f"stage {prev_stage} -> {rec['stage']} at {rec['env_steps']:,} env "
                             f"steps, {elapsed / 60:.1f} min")
-                prev_stage = rec["stage"]
             if progress["chunks"] % cfg.train.checkpoint_every == 0:
                 save(ts, progress["chunks"])
                 last_good = progress["chunks"]
@@ -235,8 +195,10 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                     check_disjoint(val.hashes, trainer.bank, "the refreshed training bank")
     except NonFinite as e:
         log.close()
+        where = (f"the last good checkpoint is {ckpt.latest()} in {ckpt.dir}"
+                 if ckpt.latest() is not None else "no checkpoint was written")
         ckpt.close()
-        raise SystemExit(f"error: {e}")
+        raise SystemExit(f"error: {e}; training stopped, this chunk not saved; {where}")
     except KeyboardInterrupt:
         status = "interrupted"
     finally:

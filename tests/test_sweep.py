@@ -86,6 +86,7 @@ def test_sweep_command_writes_curves_and_policies(tmp_path):
         d = out / a["agent"]
         recs = [json.loads(x) for x in open(d / "metrics.jsonl")]
         assert recs[-1]["env_steps"] == a["env_steps"] >= 480
+        assert a["stage_times"][0] == {"stage": 1, "env_steps": 0, "wall_s": 0.0}
         assert os.path.isfile(d / "curves.png")
     from ctsac_jax import policy_io
 

@@ -154,6 +154,23 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
 
 
+def test_the_chunk_book_keeps_stage_times_for_train_and_sweep():
+    """One helper keeps both commands' stage times: a fresh list starts at the agent's stage
+    at 0 s; a chunk that changes the stage adds (stage, env steps, time) and returns the
+    stage before it; a resumed list continues from its last stage."""
+    from ctsac_jax.runlog import ChunkBook
+    from ctsac_jax.trainer import LOSS_KEYS
+
+    times = []
+    book = ChunkBook(LOSS_KEYS["sac"], 16, times, stage=2, env_steps=0, clock="wall_s")
+    assert times == [{"stage": 2, "env_steps": 0, "wall_s": 0.0}] and book.stage == 2
+    assert book.stage_change({"stage": 2, "env_steps": 80}, 1.23) is None
+    assert book.stage_change({"stage": 3, "env_steps": 160}, 2.46) == 2
+    assert times[-1] == {"stage": 3, "env_steps": 160, "wall_s": 2.5} and len(times) == 2
+    resumed = [dict(t) for t in times]
+    book = ChunkBook(LOSS_KEYS["sac"], 16, resumed, stage=3, env_steps=160, clock="wall_s")
+    assert resumed == times and book.stage_change({"stage": 4, "env_steps": 240}, 3.0) == 3
+
 def _level1_success(trainer, agent_state, runs=48, steps=300):
     """Deterministic success rate on the training bank's level-1 world, from its stored pairs."""
     from ctsac_jax.rollout import rollout_policy

@@ -264,11 +264,62 @@ def test_nan_stops_training_naming_it_and_keeps_the_last_good_checkpoint(
         np.testing.assert_array_equal(x, y)
 
 
+def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch):
+    """The sweep checks its chunks as train.run does: a NaN reward weight given to agent 1
+    before chunk 2 stops the sweep after that chunk with one line naming the agent, the first
+    non-finite quantity (its rewards) and the env step where it appeared; chunk 2 is logged
+    for no agent."""
+    from ctsac_jax import sweep
+
+    calls = []
+    real_init = sweep.Sweep.__init__
+
+    def init(self, *a, **k):  # the compiled vmapped chunk, agent 1's lambda7 NaN in chunk 2
+        real_init(self, *a, **k)
+        jitted = self.chunk
+
+        class Lowered:
+            def __init__(self, lowered):
+                self.lowered = lowered
+
+            def compile(self):
+                compiled = self.lowered.compile()
+
+                def call(ts, bank):
+                    calls.append(1)
+                    if len(calls) == 2:
+                        w = dict(ts.reward_w)
+                        w["lambda7"] = w["lambda7"].at[1].set(np.nan)
+                        ts = ts.replace(reward_w=w)
+                    return compiled(ts, bank)
+
+                return call
+
+        class Jitted:
+            def lower(self, *args):
+                return Lowered(jitted.lower(*args))
+
+        self.chunk = Jitted()
+
+    monkeypatch.setattr(sweep.Sweep, "__init__", init)
+    base = _cfg(tmp_path, "train.total_env_steps=100000")
+    cfgs = sweep.agent_configs(base, {}, 2)
+    with pytest.raises(SystemExit) as e:
+        sweep.run(base, cfgs, str(tmp_path / "sw"), quiet=True)
+    msg = str(e.value)
+    assert len(calls) == 2 and len(msg.splitlines()) == 1, msg
+    assert msg.startswith("error: non-finite rewards at "), msg
+    at = int(msg.split(" at ")[1].split(" env steps")[0].replace(",", ""))
+    assert CHUNK < at <= 2 * CHUNK, msg
+    assert f"in agent_01 ({cfgs[1][0]}); sweep stopped" in msg, msg
+    for agent in ("agent_00", "agent_01"):
+        assert len(open(tmp_path / "sw" / agent / "metrics.jsonl").readlines()) == 1
+
 def test_the_first_non_finite_quantity_is_named_by_time_then_kind():
     """An update reads the observations and rewards of its iteration, so at one iteration a
     non-finite observation comes before a reward, a reward before a loss; a loss that went
     NaN before the observations it spread to is named itself."""
-    from ctsac_jax.train import first_non_finite
+    from ctsac_jax.runlog import first_non_finite
     from ctsac_jax.trainer import LOSS_KEYS, NEVER
 
     keys = LOSS_KEYS["sac"]
