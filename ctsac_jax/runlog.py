@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import sys
 import time
 
@@ -193,6 +194,7 @@ class RunLog:
             for k, v in rec.items():
                 if isinstance(v, (int, float)) and k != "env_steps":
                     self.tb.add_scalar(k, v, rec["env_steps"])
+            self.tb.flush()  # on disk before the chunk's checkpoint, as metrics.jsonl
         status = (f"{steps_per_s:,.0f} st/s  stage {rec['stage']}  SR "
                   f"{rec['window_success_rate']:.2f} ({rec['window_episodes']} ep)  ret "
                   f"{rec['episode_return']:.1f}")
@@ -211,6 +213,63 @@ class RunLog:
         self.jsonl.close()
         if self.tb is not None:
             self.tb.close()
+
+
+# ---- TensorBoard event files, read and cut back without TensorBoard ------------------------
+def _event_records(path: str):
+    """(the record's bytes, its Event) for each complete record of one event file (a TFRecord
+    file: length, its CRC, the serialized Event, its CRC); a record cut short by a kill ends
+    the file."""
+    from tensorboardX.proto.event_pb2 import Event
+
+    with open(path, "rb") as f:
+        data = f.read()
+    i = 0
+    while i + 12 <= len(data):
+        (n,) = struct.unpack("<Q", data[i:i + 8])
+        end = i + 12 + n + 4
+        if end > len(data):
+            break
+        ev = Event()
+        ev.ParseFromString(data[i + 12:i + 12 + n])
+        yield data[i:end], ev
+        i = end
+
+
+def _event_files(tb_dir: str):
+    if not os.path.isdir(tb_dir):
+        return []
+    return [os.path.join(tb_dir, n) for n in sorted(os.listdir(tb_dir)) if "tfevents" in n]
+
+
+def read_scalars(tb_dir: str) -> list:
+    """[(tag, step, value)] of every scalar in a run's TensorBoard folder, file by file."""
+    out = []
+    for path in _event_files(tb_dir):
+        for _, ev in _event_records(path):
+            for v in ev.summary.value:
+                out.append((v.tag, int(ev.step), float(v.simple_value)))
+    return out
+
+
+def truncate_events(tb_dir: str, last_step: int):
+    """Drops the TensorBoard events after env step `last_step` (as truncate_metrics does for
+    metrics.jsonl: a run killed after the checkpoint it resumes from wrote the events of
+    chunks that the resumed run writes again). Each event file is replaced whole, so a kill
+    here loses nothing; a file that keeps every event is left as it is."""
+    try:
+        import tensorboardX  # noqa: F401
+    except ImportError:  # pragma: no cover - a declared dependency; RunLog writes none then
+        return
+    for path in _event_files(tb_dir):
+        records = list(_event_records(path))
+        keep = [raw for raw, ev in records if ev.step <= last_step]
+        if len(keep) == len(records) and sum(map(len, keep)) == os.path.getsize(path):
+            continue
+        tmp = os.path.join(tb_dir, ".truncate.tmp")  # no "tfevents": TensorBoard skips it
+        with open(tmp, "wb") as f:
+            f.writelines(keep)
+        os.replace(tmp, path)
 
 
 def read_jsonl(path: str):

@@ -23,7 +23,7 @@ import numpy as np
 from ctsac_jax import config as config_mod, parallel
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
-from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves
+from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves, truncate_events
 
 
 def truncate_metrics(path: str, chunks: int):
@@ -115,6 +115,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             ckpt.close()
             raise SystemExit(f"error: --resume {run_dir}: {e}") from None
         truncate_metrics(os.path.join(log_dir, "metrics.jsonl"), progress["chunks"])
+        truncate_events(os.path.join(log_dir, "tb"), int(ts.env_steps))
         if progress.get("refresh", 0):
             trainer.bank = trainer.place(build_bank(bank_key(cfg, progress["refresh"]), cfg.env))
             if val:

@@ -135,9 +135,14 @@ def test_trainer_updates_with_the_eq8_temperature_of_the_stage(tmp_path):
 
 
 def test_run_writes_its_outputs_and_resumes(tmp_path):
+    """A run writes its files; resumed from an earlier checkpoint than its last chunk (as
+    after a kill), every chunk is in metrics.jsonl and in the TensorBoard events once."""
+    import shutil
+
+    from ctsac_jax.runlog import read_scalars
     from ctsac_jax.train import run
 
-    cfg = smoke(tmp_path, "train.total_env_steps=1600")
+    cfg = smoke(tmp_path, "train.total_env_steps=1600")  # 20 chunks, checkpoints 10 and 20
     s = run(cfg, quiet=True)
     d = s["run_dir"]
     for f in ("config.json", "metrics.jsonl", "curves.png", "summary.json"):
@@ -145,6 +150,9 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert os.listdir(os.path.join(d, "tb"))
     recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
+    assert [st for tag, st, _ in read_scalars(os.path.join(d, "tb")) if tag == "success"] == [
+        r["env_steps"] for r in recs]
+    shutil.rmtree(os.path.join(d, "checkpoints", "20"))  # chunks 11-20 are run again
     # The command's main in this process: a fresh process resumes in the SIGTERM and SIGKILL
     # tests, and a second start of the trainer here would cost half a minute.
     from ctsac_jax.train import main
@@ -152,6 +160,13 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert main(["--quiet", "--resume", d, "train.total_env_steps=3200"]) == 0
     recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
+    steps = [r["env_steps"] for r in recs2]
+    assert steps == sorted(set(steps)) and steps[:10] == [r["env_steps"] for r in recs[:10]]
+    events = read_scalars(os.path.join(d, "tb"))
+    for tag in ("success", "stage", "episode_return"):
+        got = [(st, v) for t, st, v in events if t == tag]
+        assert [st for st, _ in got] == steps, tag
+        np.testing.assert_allclose([v for _, v in got], [r[tag] for r in recs2], rtol=1e-6)
 
 
 def test_the_chunk_book_keeps_stage_times_for_train_and_sweep():

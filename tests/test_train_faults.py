@@ -154,6 +154,11 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert main(["--quiet", "--resume", run_dir, f"train.total_env_steps={TOTAL * CHUNK}"]) == 0
     recs, a = _uninterrupted(_cfg(tmp_path, *COMMON), TOTAL)
     assert _records(run_dir) == recs, note
+    from ctsac_jax.runlog import read_scalars  # the TensorBoard events hold each chunk once
+
+    events = read_scalars(os.path.join(run_dir, "tb"))
+    assert [st for tag, st, _ in events if tag == "success"] == [
+        r["env_steps"] for r in recs], note
     b, progress, step = _restore(run_dir, a)
     assert step == progress["chunks"] == TOTAL
     la, lb = jax.tree_util.tree_leaves_with_path(a), jax.tree_util.tree_leaves_with_path(b)
