@@ -80,6 +80,7 @@ class Trainer:
         self.loss_keys = LOSS_KEYS[cfg.agent.algo]
         # Built once: a fresh jax.jit per init() call would compile the reset again.
         self._reset = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))
+        self._init_jit = None
 
     # ---- placement over devices ---------------------------------------------------------------
     def place(self, bank: WorldBank) -> WorldBank:
@@ -100,11 +101,14 @@ class Trainer:
 
     # ---- state ----------------------------------------------------------------------------
     def init(self, key, bank: WorldBank | None = None, hp: dict | None = None) -> TrainState:
+        """The initial state, from one compiled program (op by op it took some 80 small
+        compiles; the values are the same, bit for bit)."""
         bank = self.bank if bank is None else bank
         hp = hyper(self.cfg) if hp is None else hp
-        if self.mesh is None:
-            return self._init(key, bank, hp)
-        return jax.jit(self._init, out_shardings=self.state_sharding())(key, bank, hp)
+        if self._init_jit is None:
+            self._init_jit = (jax.jit(self._init) if self.mesh is None else
+                              jax.jit(self._init, out_shardings=self.state_sharding()))
+        return self._init_jit(key, bank, hp)
 
     def _init(self, key, bank: WorldBank, hp: dict) -> TrainState:
         c, N, T, D = self.cfg, self.N, self.T, self.cfg.env.obs_size

@@ -169,6 +169,36 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
         np.testing.assert_allclose([v for _, v in got], [r[tag] for r in recs2], rtol=1e-6)
 
 
+def test_the_initial_state_is_one_program_equal_to_the_op_by_op_state(tmp_path):
+    """Trainer.init compiles one program (op by op it took some 80 compiles), and its state
+    is the op-by-op state: the same leaves, shapes, dtypes, weak types and bits."""
+    from jax import monitoring
+
+    from ctsac_jax.trainer import Trainer, hyper
+
+    cfg = smoke(tmp_path)
+    tr = Trainer(cfg)
+    key = jax.random.PRNGKey(cfg.train.seed)
+    compiles, counting = [], [True]
+
+    def listen(name, secs, **kw):
+        if counting[0] and name.endswith("backend_compile_duration"):
+            compiles.append(secs)
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        one = jax.block_until_ready(tr.init(key))
+    finally:
+        counting[0] = False
+    assert len(compiles) <= 2, f"{len(compiles)} compiles for the initial state"
+    ops = tr._init(key, tr.bank, hyper(cfg))  # op by op, as init ran before
+    la, lb = jax.tree_util.tree_leaves_with_path(one), jax.tree_util.tree_leaves_with_path(ops)
+    assert jax.tree.structure(one) == jax.tree.structure(ops)
+    for (path, x), (_, y) in zip(la, lb):
+        tx, ty = jax.typeof(x), jax.typeof(y)
+        assert (tx.shape, tx.dtype, tx.weak_type) == (ty.shape, ty.dtype, ty.weak_type), path
+        np.testing.assert_array_equal(x, y, err_msg=jax.tree_util.keystr(path))
+
 def test_the_chunk_book_keeps_stage_times_for_train_and_sweep():
     """One helper keeps both commands' stage times: a fresh list starts at the agent's stage
     at 0 s; a chunk that changes the stage adds (stage, env steps, time) and returns the
