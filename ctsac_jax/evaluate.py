@@ -316,6 +316,9 @@ def main(argv=None):
                     help="with --sim mjx: wheel motor torque limits in N m, comma-separated "
                          "(default 0.02,1.5)")
     a = ap.parse_args(argv)
+    from ctsac_jax import xla_cache
+
+    xla_cache.enable()  # before the first compile
     from ctsac_jax.policy_io import PolicyLoadError
     from envs.maps import MapError, MapWorld
 

@@ -222,6 +222,9 @@ def main(argv=None):
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("overrides", nargs="*")
     a = ap.parse_args(argv)
+    from ctsac_jax import xla_cache
+
+    xla_cache.enable()  # before the first compile
     try:
         if a.seeds < 1:
             raise ConfigError(f"--seeds: must be >= 1, got {a.seeds}")

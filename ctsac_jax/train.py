@@ -5,7 +5,9 @@ With no arguments it trains the default configuration, which sizes itself to the
 thousands of robots on a GPU). A run folder under train.run_dir holds config.json,
 metrics.jsonl, TensorBoard events, curves.png, summary.json and orbax checkpoints, and with
 train.val_every > 0 best/, the policy best on the validation worlds (ctsac_jax/validation.py);
-`--resume RUN_DIR` continues a run exactly where its last checkpoint left it.
+`--resume RUN_DIR` continues a run exactly where its last checkpoint left it. Compiled programs
+are kept in XLA's persistent cache (ctsac_jax/xla_cache.py: ~/.cache/ctsac_jax/xla, or
+CTSAC_XLA_CACHE=DIR, CTSAC_XLA_CACHE=off), so a later start loads them instead of compiling.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import time
 import jax
 import numpy as np
 
-from ctsac_jax import config as config_mod, parallel
+from ctsac_jax import config as config_mod, parallel, xla_cache
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves, truncate_events
@@ -254,6 +256,7 @@ def parse(argv=None):
 
 def main(argv=None):
     a = parse(argv)
+    xla_cache.enable()  # before the first compile (ctsac_jax/xla_cache.py)
     parallel.initialize()  # several hosts: before anything touches a device
     try:
         if a.resume:

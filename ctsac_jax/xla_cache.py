@@ -1,0 +1,77 @@
+"""XLA's persistent compilation cache for the commands (train, sweep, evaluate): a program
+compiled once on this machine (the world generators, the training chunk, the initial state, the
+evaluation rollout) is loaded from disk by the next start instead of compiled again. It changes
+no result: an entry is keyed by the program, the jax and XLA versions, the backend and the
+compile options, and holds the very executable the compile would give.
+
+Where it lives, first found wins:
+
+- CTSAC_XLA_CACHE=DIR: that folder; CTSAC_XLA_CACHE=off (or 0, none, false, no, or empty): no
+  persistent cache;
+- JAX_COMPILATION_CACHE_DIR (jax's own setting, as the tests set it): that folder;
+- otherwise $XDG_CACHE_HOME/ctsac_jax/xla, by default ~/.cache/ctsac_jax/xla.
+
+A folder that cannot be created or written is a warning, and the command compiles as it would
+without the cache. Every compiled program is stored, however short its compile (jax's default
+keeps those of 1 s and more; the world bank's small programs then cost some 2.5 s a start on
+2 CPU cores): JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=S sets another threshold. A start of
+the CPU default writes some 30 files, about 4 MB; the folder is not pruned (jax's
+jax_compilation_cache_max_size, -1: no limit): delete it to free the space.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import warnings
+
+ENV = "CTSAC_XLA_CACHE"
+OFF = ("", "0", "off", "none", "false", "no")
+
+
+def default_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "ctsac_jax", "xla")
+
+
+def choose() -> str | None:
+    """The cache folder the settings above name, or None for no cache."""
+    value = os.environ.get(ENV)
+    if value is not None:
+        return None if value.strip().lower() in OFF else os.path.expanduser(value)
+    import jax
+
+    return jax.config.jax_compilation_cache_dir or default_dir()
+
+
+def _writable(path: str) -> str | None:
+    """None if `path` is (or can be made) a folder this process writes in, else why not."""
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".probe-"):
+            pass
+    except OSError as e:
+        return e.strerror or type(e).__name__
+    return None
+
+
+def enable() -> str | None:
+    """Turns the persistent cache on (before the first compile); returns its folder, or None
+    where it is off or cannot be written (then with a warning)."""
+    import jax
+
+    path = choose()
+    if path is None:
+        jax.config.update("jax_enable_compilation_cache", False)
+        return None
+    why = _writable(path)
+    if why is not None:
+        warnings.warn(f"XLA compilation cache: cannot write in {path} ({why}); compiling "
+                      f"without it (set {ENV}=DIR elsewhere, or {ENV}=off)", stacklevel=2)
+        jax.config.update("jax_enable_compilation_cache", False)
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_enable_compilation_cache", True)
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    return path
