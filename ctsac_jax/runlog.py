@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import sys
 import time
 
@@ -42,6 +43,80 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
             rec[f"level{i + 1}/success"] = float(ls[i] / le[i])
             rec[f"level{i + 1}/episodes"] = int(le[i])
     return rec
+
+
+class NonFinite(RuntimeError):
+    """A chunk's statistics hold a non-finite value: `what` went non-finite first, at env step
+    `at` (the chunk's last where the statistics do not tell)."""
+
+    def __init__(self, what: str, at: int):
+        super().__init__(f"non-finite {what} at {at:,} env steps")
+        self.what, self.at = what, at
+
+
+def first_non_finite(st: dict, loss_keys, steps_per_iteration: int):
+    """(what, env step) of the first non-finite quantity of a chunk's statistics, or None.
+    A NaN spreads within the chunk (a NaN loss makes NaN parameters, then NaN actions and
+    observations), so the quantity named is the one that went non-finite first; at the same
+    iteration the order is observations, rewards, losses (an update reads that iteration's
+    observations and rewards); parameters that went non-finite with every loss finite last."""
+    from ctsac_jax.trainer import NEVER
+
+    found = []
+    for i, (k, what) in enumerate((("obs", "observations"), ("reward", "rewards"))):
+        at = int(st[f"nonfinite_{k}_at"])
+        if at != NEVER:
+            found.append((at, i, what))
+    at = min(int(st[f"nonfinite_{k}_at"]) for k in loss_keys)
+    if at != NEVER:
+        found.append((at, 2, "loss " + ", ".join(
+            k for k in loss_keys if int(st[f"nonfinite_{k}_at"]) == at)))
+    if found:
+        at, _, what = min(found)
+        return what, at * steps_per_iteration
+    if float(st["nonfinite_params"]) > 0:
+        return "network parameters or optimiser state", None
+    return None
+
+
+class ChunkBook:
+    """The host's bookkeeping of one agent between chunks, the same for train.run and
+    sweep.run: each chunk's record (chunk_record), the check that its statistics are finite,
+    and the stage changes with their times.
+
+    stage_times: [{stage, env_steps, CLOCK}] (CLOCK: "time_s" in train.run, seconds of the
+    training loop; "wall_s" in sweep.run, seconds from the command's start), extended in place;
+    an empty list starts with the agent's stage and env steps now, at 0 s."""
+
+    def __init__(self, loss_keys, steps_per_iteration: int, stage_times: list, stage: int,
+                 env_steps: int, clock: str = "time_s"):
+        self.loss_keys, self.per_iteration = tuple(loss_keys), int(steps_per_iteration)
+        self.stage_times, self.clock = stage_times, clock
+        if not stage_times:
+            stage_times.append({"stage": int(stage), "env_steps": int(env_steps), clock: 0.0})
+
+    @property
+    def stage(self) -> int:
+        return self.stage_times[-1]["stage"]
+
+    def record(self, st: dict, env_steps: int, updates: int, elapsed: float) -> dict:
+        """The chunk's record; raises NonFinite where its statistics hold a non-finite value."""
+        rec = chunk_record(st, env_steps, updates, elapsed, self.loss_keys)
+        bad = first_non_finite(st, self.loss_keys, self.per_iteration)
+        if bad:
+            what, at = bad
+            raise NonFinite(what, rec["env_steps"] if at is None else at)
+        return rec
+
+    def stage_change(self, rec: dict, t: float):
+        """The stage before this chunk's where the chunk changed it (noted at time t), else
+        None."""
+        prev = self.stage
+        if rec["stage"] == prev:
+            return None
+        self.stage_times.append({"stage": rec["stage"], "env_steps": rec["env_steps"],
+                                 self.clock: round(t, 1)})
+        return prev
 
 
 class RunLog:
@@ -119,6 +194,7 @@ class RunLog:
             for k, v in rec.items():
                 if isinstance(v, (int, float)) and k != "env_steps":
                     self.tb.add_scalar(k, v, rec["env_steps"])
+            self.tb.flush()  # on disk before the chunk's checkpoint, as metrics.jsonl
         status = (f"{steps_per_s:,.0f} st/s  stage {rec['stage']}  SR "
                   f"{rec['window_success_rate']:.2f} ({rec['window_episodes']} ep)  ret "
                   f"{rec['episode_return']:.1f}")
@@ -137,6 +213,63 @@ class RunLog:
         self.jsonl.close()
         if self.tb is not None:
             self.tb.close()
+
+
+# ---- TensorBoard event files, read and cut back without TensorBoard ------------------------
+def _event_records(path: str):
+    """(the record's bytes, its Event) for each complete record of one event file (a TFRecord
+    file: length, its CRC, the serialized Event, its CRC); a record cut short by a kill ends
+    the file."""
+    from tensorboardX.proto.event_pb2 import Event
+
+    with open(path, "rb") as f:
+        data = f.read()
+    i = 0
+    while i + 12 <= len(data):
+        (n,) = struct.unpack("<Q", data[i:i + 8])
+        end = i + 12 + n + 4
+        if end > len(data):
+            break
+        ev = Event()
+        ev.ParseFromString(data[i + 12:i + 12 + n])
+        yield data[i:end], ev
+        i = end
+
+
+def _event_files(tb_dir: str):
+    if not os.path.isdir(tb_dir):
+        return []
+    return [os.path.join(tb_dir, n) for n in sorted(os.listdir(tb_dir)) if "tfevents" in n]
+
+
+def read_scalars(tb_dir: str) -> list:
+    """[(tag, step, value)] of every scalar in a run's TensorBoard folder, file by file."""
+    out = []
+    for path in _event_files(tb_dir):
+        for _, ev in _event_records(path):
+            for v in ev.summary.value:
+                out.append((v.tag, int(ev.step), float(v.simple_value)))
+    return out
+
+
+def truncate_events(tb_dir: str, last_step: int):
+    """Drops the TensorBoard events after env step `last_step` (as truncate_metrics does for
+    metrics.jsonl: a run killed after the checkpoint it resumes from wrote the events of
+    chunks that the resumed run writes again). Each event file is replaced whole, so a kill
+    here loses nothing; a file that keeps every event is left as it is."""
+    try:
+        import tensorboardX  # noqa: F401
+    except ImportError:  # pragma: no cover - a declared dependency; RunLog writes none then
+        return
+    for path in _event_files(tb_dir):
+        records = list(_event_records(path))
+        keep = [raw for raw, ev in records if ev.step <= last_step]
+        if len(keep) == len(records) and sum(map(len, keep)) == os.path.getsize(path):
+            continue
+        tmp = os.path.join(tb_dir, ".truncate.tmp")  # no "tfevents": TensorBoard skips it
+        with open(tmp, "wb") as f:
+            f.writelines(keep)
+        os.replace(tmp, path)
 
 
 def read_jsonl(path: str):

@@ -135,9 +135,14 @@ def test_trainer_updates_with_the_eq8_temperature_of_the_stage(tmp_path):
 
 
 def test_run_writes_its_outputs_and_resumes(tmp_path):
+    """A run writes its files; resumed from an earlier checkpoint than its last chunk (as
+    after a kill), every chunk is in metrics.jsonl and in the TensorBoard events once."""
+    import shutil
+
+    from ctsac_jax.runlog import read_scalars
     from ctsac_jax.train import run
 
-    cfg = smoke(tmp_path, "train.total_env_steps=1600")
+    cfg = smoke(tmp_path, "train.total_env_steps=1600")  # 20 chunks, checkpoints 10 and 20
     s = run(cfg, quiet=True)
     d = s["run_dir"]
     for f in ("config.json", "metrics.jsonl", "curves.png", "summary.json"):
@@ -145,6 +150,9 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert os.listdir(os.path.join(d, "tb"))
     recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
+    assert [st for tag, st, _ in read_scalars(os.path.join(d, "tb")) if tag == "success"] == [
+        r["env_steps"] for r in recs]
+    shutil.rmtree(os.path.join(d, "checkpoints", "20"))  # chunks 11-20 are run again
     # The command's main in this process: a fresh process resumes in the SIGTERM and SIGKILL
     # tests, and a second start of the trainer here would cost half a minute.
     from ctsac_jax.train import main
@@ -152,11 +160,65 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     assert main(["--quiet", "--resume", d, "train.total_env_steps=3200"]) == 0
     recs2 = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs2[-1]["env_steps"] >= 3200 and len(recs2) > len(recs)
+    steps = [r["env_steps"] for r in recs2]
+    assert steps == sorted(set(steps)) and steps[:10] == [r["env_steps"] for r in recs[:10]]
+    events = read_scalars(os.path.join(d, "tb"))
+    for tag in ("success", "stage", "episode_return"):
+        got = [(st, v) for t, st, v in events if t == tag]
+        assert [st for st, _ in got] == steps, tag
+        np.testing.assert_allclose([v for _, v in got], [r[tag] for r in recs2], rtol=1e-6)
 
+
+def test_the_initial_state_is_one_program_equal_to_the_op_by_op_state(tmp_path):
+    """Trainer.init compiles one program (op by op it took some 80 compiles), and its state
+    is the op-by-op state: the same leaves, shapes, dtypes, weak types and bits."""
+    from jax import monitoring
+
+    from ctsac_jax.trainer import Trainer, hyper
+
+    cfg = smoke(tmp_path)
+    tr = Trainer(cfg)
+    key = jax.random.PRNGKey(cfg.train.seed)
+    compiles, counting = [], [True]
+
+    def listen(name, secs, **kw):
+        if counting[0] and name.endswith("backend_compile_duration"):
+            compiles.append(secs)
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        one = jax.block_until_ready(tr.init(key))
+    finally:
+        counting[0] = False
+    assert len(compiles) <= 2, f"{len(compiles)} compiles for the initial state"
+    ops = tr._init(key, tr.bank, hyper(cfg))  # op by op, as init ran before
+    la, lb = jax.tree_util.tree_leaves_with_path(one), jax.tree_util.tree_leaves_with_path(ops)
+    assert jax.tree.structure(one) == jax.tree.structure(ops)
+    for (path, x), (_, y) in zip(la, lb):
+        tx, ty = jax.typeof(x), jax.typeof(y)
+        assert (tx.shape, tx.dtype, tx.weak_type) == (ty.shape, ty.dtype, ty.weak_type), path
+        np.testing.assert_array_equal(x, y, err_msg=jax.tree_util.keystr(path))
+
+def test_the_chunk_book_keeps_stage_times_for_train_and_sweep():
+    """One helper keeps both commands' stage times: a fresh list starts at the agent's stage
+    at 0 s; a chunk that changes the stage adds (stage, env steps, time) and returns the
+    stage before it; a resumed list continues from its last stage."""
+    from ctsac_jax.runlog import ChunkBook
+    from ctsac_jax.trainer import LOSS_KEYS
+
+    times = []
+    book = ChunkBook(LOSS_KEYS["sac"], 16, times, stage=2, env_steps=0, clock="wall_s")
+    assert times == [{"stage": 2, "env_steps": 0, "wall_s": 0.0}] and book.stage == 2
+    assert book.stage_change({"stage": 2, "env_steps": 80}, 1.23) is None
+    assert book.stage_change({"stage": 3, "env_steps": 160}, 2.46) == 2
+    assert times[-1] == {"stage": 3, "env_steps": 160, "wall_s": 2.5} and len(times) == 2
+    resumed = [dict(t) for t in times]
+    book = ChunkBook(LOSS_KEYS["sac"], 16, resumed, stage=3, env_steps=160, clock="wall_s")
+    assert resumed == times and book.stage_change({"stage": 4, "env_steps": 240}, 3.0) == 3
 
 def _level1_success(trainer, agent_state, runs=48, steps=300):
     """Deterministic success rate on the training bank's level-1 world, from its stored pairs."""
-    from ctsac_jax.evaluate import rollout_policy
+    from ctsac_jax.rollout import rollout_policy
     from envs.nav_env import NavEnv
 
     env = NavEnv(trainer.cfg.env, trainer.bank, episode_steps=steps)
