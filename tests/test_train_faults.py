@@ -167,6 +167,23 @@ def test_sigkill_anywhere_then_resume_equals_an_uninterrupted_run(tmp_path):
         np.testing.assert_array_equal(x, y, err_msg=f"{jax.tree_util.keystr(k)} {note}")
 
 
+def _wrap_compiled(jitted, around):
+    """jitted as its caller uses it (.lower(*args).compile()), the compiled program passed
+    through around(compiled) -> callable: the test's hook sits outside the program."""
+    class Lowered:
+        def __init__(self, lowered):
+            self.lowered = lowered
+
+        def compile(self):
+            return around(self.lowered.compile())
+
+    class Jitted:
+        def lower(self, *args):
+            return Lowered(jitted.lower(*args))
+
+    return Jitted()
+
+
 def _poison_before_chunk(monkeypatch, n, poison, seen):
     """train.run's compiled chunk, with poison(ts, bank) -> (ts, bank) applied on the host to
     the input of chunk n: the NaN enters through data, so the program is the one every smoke
@@ -177,30 +194,17 @@ def _poison_before_chunk(monkeypatch, n, poison, seen):
     real = Trainer.jit_chunk
 
     def jit_chunk(self):
-        jitted = real(self)
+        def around(compiled):
+            def call(ts, bank):
+                before = jax.device_get(ts)
+                if len(seen) + 1 == n:
+                    ts, bank = poison(ts, bank)
+                ts, st = compiled(ts, bank)
+                seen.append((before, jax.device_get(st)))
+                return ts, st
+            return call
 
-        class Lowered:
-            def __init__(self, lowered):
-                self.lowered = lowered
-
-            def compile(self):
-                compiled = self.lowered.compile()
-
-                def call(ts, bank):
-                    before = jax.device_get(ts)
-                    if len(seen) + 1 == n:
-                        ts, bank = poison(ts, bank)
-                    ts, st = compiled(ts, bank)
-                    seen.append((before, jax.device_get(st)))
-                    return ts, st
-
-                return call
-
-        class Jitted:
-            def lower(self, *args):
-                return Lowered(jitted.lower(*args))
-
-        return Jitted()
+        return _wrap_compiled(real(self), around)
 
     monkeypatch.setattr(Trainer, "jit_chunk", jit_chunk)
 
@@ -281,30 +285,18 @@ def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch):
 
     def init(self, *a, **k):  # the compiled vmapped chunk, agent 1's lambda7 NaN in chunk 2
         real_init(self, *a, **k)
-        jitted = self.chunk
 
-        class Lowered:
-            def __init__(self, lowered):
-                self.lowered = lowered
+        def around(compiled):
+            def call(ts, bank):
+                calls.append(1)
+                if len(calls) == 2:
+                    w = dict(ts.reward_w)
+                    w["lambda7"] = w["lambda7"].at[1].set(np.nan)
+                    ts = ts.replace(reward_w=w)
+                return compiled(ts, bank)
+            return call
 
-            def compile(self):
-                compiled = self.lowered.compile()
-
-                def call(ts, bank):
-                    calls.append(1)
-                    if len(calls) == 2:
-                        w = dict(ts.reward_w)
-                        w["lambda7"] = w["lambda7"].at[1].set(np.nan)
-                        ts = ts.replace(reward_w=w)
-                    return compiled(ts, bank)
-
-                return call
-
-        class Jitted:
-            def lower(self, *args):
-                return Lowered(jitted.lower(*args))
-
-        self.chunk = Jitted()
+        self.chunk = _wrap_compiled(self.chunk, around)
 
     monkeypatch.setattr(sweep.Sweep, "__init__", init)
     base = _cfg(tmp_path, "train.total_env_steps=100000")
