@@ -7,18 +7,13 @@ import numpy as np
 from ctsac_jax.config import AgentConfig
 from ctsac_jax.sac import SAC, clip_per_network
 from ctsac_jax.td3 import TD3
+from batches import random_batch
 
 D = 8
 
 
 def _batch(B, T, seed=0):
-    rng = np.random.default_rng(seed)
-    return dict(obs=jnp.asarray(rng.uniform(size=(B, T + 1, D)), jnp.float32),
-                first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.1),
-                action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
-                reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
-                term=jnp.asarray(rng.uniform(size=(B, T)) < 0.1),
-                trunc=jnp.asarray(rng.uniform(size=(B, T)) < 0.05))
+    return random_batch(B, T, D, seed)
 
 
 # One configuration for the SAC tests: each distinct one costs a compile of about 15 s on CPU.

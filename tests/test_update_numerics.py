@@ -12,6 +12,7 @@ import pytest
 from ctsac_jax import networks
 from ctsac_jax.config import AgentConfig
 from ctsac_jax.sac import SAC
+from batches import random_batch
 
 D, T, B = 12, 4, 24
 
@@ -24,13 +25,7 @@ BASE = AgentConfig(embed=32, heads=4, enc_layers=1, dec_layers=1, history=T, dro
 
 
 def _batch(seed=0):
-    rng = np.random.default_rng(seed)
-    return dict(obs=jnp.asarray(rng.uniform(size=(B, T + 1, D)), jnp.float32),
-                first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.2),
-                action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
-                reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
-                term=jnp.asarray(rng.uniform(size=(B, T)) < 0.1),
-                trunc=jnp.asarray(rng.uniform(size=(B, T)) < 0.05))
+    return random_batch(B, T, D, seed, first_p=0.2)
 
 
 def _run(agent_cfg, steps=3):
