@@ -436,8 +436,8 @@ def bench_mjx(sizes, steps=20, world=None, reps=3, json_path=None):
     bank = build_test_bank(cfg)
     names = list(TEST_WORLD_NAMES)
     if world is not None:
-        keep = {f: getattr(bank, f)[world - 1: world] for f in bank.__dataclass_fields__
-                if f not in ("level_start", "level_count")}
+        keep = {f: None if getattr(bank, f) is None else getattr(bank, f)[world - 1: world]
+                for f in bank.__dataclass_fields__ if f not in ("level_start", "level_count")}
         bank = WorldBank(level_start=jnp.zeros(1, jnp.int32), level_count=jnp.ones(1, jnp.int32),
                          **keep)
         names = names[world - 1: world]

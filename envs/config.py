@@ -68,6 +68,10 @@ class EnvConfig:
     # (ours) progress: lambda_progress * (metres of goal distance gained in the step), on
     # non-terminal steps (envs/reward.py). 0 = the paper's reward.
     lambda_progress: float = 0.0
+    # (ours) measure that progress along the shortest free path to the goal instead of the
+    # straight line (envs/path_field.py: a path-distance field per stored pair, 0.2 m cells,
+    # built with the bank), so the term pulls through a wall's gap instead of into the wall.
+    progress_path: bool = False
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
     # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,

@@ -113,7 +113,7 @@ def tile_physics(bank: MjxBank, frictions: Sequence[float], motor_limits: Sequen
             raise ValueError(f"motor limit must be a finite number > 0 (N m), got {m}")
     C = len(combos)
     W = bank.n_worlds
-    tiled = {k: jnp.repeat(v, C, axis=0) for k, v in _fields(bank).items()
+    tiled = {k: None if v is None else jnp.repeat(v, C, axis=0) for k, v in _fields(bank).items()
              if k not in ("level_start", "level_count", "friction", "motor_limit")}
     fr, ml = (jnp.asarray(np.tile(np.asarray(c, np.float32), W)) for c in zip(*combos))
     return MjxBank(level_start=bank.level_start * C, level_count=bank.level_count * C,

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import lidar, raycast, reward as reward_mod, robot as robot_mod
+from envs import lidar, path_field, raycast, reward as reward_mod, robot as robot_mod
 from envs.config import EnvConfig, validate
 from envs.robot import Robot
 from envs.worlds import WorldBank
@@ -93,6 +93,7 @@ class NavState:
     robot: Robot
     goal: jax.Array  # (2,)
     world: jax.Array  # int32 index into the bank
+    pair: jax.Array  # int32 index of the start/goal pair in the world's list
     level: jax.Array  # int32, 0-based
     t: jax.Array  # int32 steps taken in this episode
     dyn_pos: jax.Array  # (K, 2)
@@ -192,7 +193,8 @@ class NavEnv(_BraxEnv):
         ri = lambda k, r: jax.random.randint(k, (), r[0], r[1] + 1)  # noqa: E731
         return NavState(
             robot=Robot(x=start[0], y=start[1], theta=heading, v=jnp.zeros(()), w=jnp.zeros(())),
-            goal=goal, world=world, level=level, t=jnp.zeros((), jnp.int32),
+            goal=goal, world=world, pair=pair.astype(jnp.int32), level=level,
+            t=jnp.zeros((), jnp.int32),
             dyn_pos=pts, dyn_vel=speed[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1),
             dyn_rad=jax.random.uniform(ks[8], (K,), minval=cfg.dynamic_radius[0],
                                        maxval=cfg.dynamic_radius[1]),
@@ -269,6 +271,19 @@ class NavEnv(_BraxEnv):
                                      rb.pos, int(np.ceil(cfg.robot_radius / cfg.cell_size)) + 1)
         return s.replace(robot=rb), wall < cfg.robot_radius
 
+    def _progress_dists(self, bank: WorldBank, s: NavState, rb: Robot, d_prev, d_goal):
+        """(before, after) goal distances the progress term measures: along the free path
+        where env.progress_path is on and the bank has its fields, else None (straight line).
+        A pose with no free coarse cell around it (at a wall, by a cell) reads the straight
+        line for both, so one step never mixes the two."""
+        if not self.cfg.progress_path or bank.goal_path is None:
+            return None
+        dist = bank.goal_path[s.world, s.pair]
+        before = path_field.lookup(dist, s.robot.pos, self.cfg)
+        after = path_field.lookup(dist, rb.pos, self.cfg)
+        ok = (before < path_field.UNREACHABLE) & (after < path_field.UNREACHABLE)
+        return jnp.where(ok, before, d_prev), jnp.where(ok, after, d_goal)
+
     def step_with(self, bank: WorldBank, state: State, action, auto_reset: bool = True,
                   lam: dict | None = None) -> State:
         """One step; `lam` overrides the reward weights (envs.reward.weights, may be traced)."""
@@ -318,7 +333,7 @@ class NavEnv(_BraxEnv):
         min_l = jnp.where(done, s.min_range, clean.min())
         d_prev = jnp.linalg.norm(s.goal - s.robot.pos)
         rew, terms = reward_mod.reward(cfg, reached, collided, rb.w, d_goal, min_l, r_p, lam,
-                                       d_prev)
+                                       d_prev, self._progress_dists(bank, s, rb, d_prev, d_goal))
         obs_now = self._features(nxt_s, noisy)
         pushed = jnp.concatenate([obs_now[None], nxt_s.obs_buf[:-1]])
         started = done if auto_reset else jnp.zeros((), bool)

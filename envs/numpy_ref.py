@@ -128,3 +128,41 @@ def goal_features(cfg, pos, theta, goal):
     d = math.hypot(dx, dy)
     a = (math.atan2(dy, dx) - theta + math.pi) % (2 * math.pi) - math.pi
     return min(d, cfg.goal_dist_clip) / cfg.goal_dist_scale, a / math.pi
+
+
+def path_distance(free, goal, cc):
+    """Dijkstra on the 8-connected grid of free cells (side cc m): from the goal's cell, whose
+    value is the straight line from the goal to its centre, to every cell; inf where no path."""
+    import heapq
+
+    G = free.shape[0]
+    gi = np.clip((np.asarray(goal) / cc).astype(int), 0, G - 1)  # column, row
+    d = np.full(free.shape, np.inf)
+    if not free[gi[1], gi[0]]:
+        return d
+    d[gi[1], gi[0]] = math.hypot(goal[0] - (gi[0] + 0.5) * cc, goal[1] - (gi[1] + 0.5) * cc)
+    heap = [(d[gi[1], gi[0]], gi[1], gi[0])]
+    while heap:
+        dist, i, j = heapq.heappop(heap)
+        if dist > d[i, j]:
+            continue
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if (di or dj) and 0 <= a < G and 0 <= b < G and free[a, b]:
+                    nd = dist + math.hypot(di, dj) * cc
+                    if nd < d[a, b]:
+                        d[a, b] = nd
+                        heapq.heappush(heap, (nd, a, b))
+    return d
+
+
+def coarse_free(field, cell, robot_radius, factor):
+    """Coarse cells (factor x factor fine cells) holding a fine cell where the robot's centre
+    fits (the packed field's clearance, its low byte in quarter cells)."""
+    fits = (np.asarray(field) & 255) * (cell / 4) >= robot_radius + 0.5 * cell
+    G = fits.shape[0]
+    Gc = -(-G // factor)
+    pad = np.zeros((Gc * factor, Gc * factor), bool)
+    pad[:G, :G] = fits
+    return pad.reshape(Gc, factor, Gc, factor).any(axis=(1, 3))

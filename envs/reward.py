@@ -9,7 +9,9 @@ potential-based shaping F = gamma * phi(s') - phi(s) with phi = -lambda_progress
 gamma = 1: an episode's terms sum to lambda_progress * (d_start - d_end) whatever the path.
 At gamma < 1 it differs from F by -(1 - gamma) * lambda_progress * d_now, a further pull of r2's
 sign. It is 0 on terminal steps: reaching the goal pays lambda1 alone, and a collision far from
-the goal pays nothing back (F with phi(terminal) = 0 would pay lambda_progress * d_prev)."""
+the goal pays nothing back (F with phi(terminal) = 0 would pay lambda_progress * d_prev).
+With env.progress_path (ours, off by default) d is the path distance through free space
+(envs/path_field.py), so a wall between robot and goal does not make a local minimum."""
 
 from __future__ import annotations
 
@@ -49,13 +51,17 @@ def wander_store(hist, hist_t, n_stored, pos, t, stride):
 
 
 def reward(cfg: EnvConfig, reached, collided, w, d_goal, min_range, r_p, lam: dict | None = None,
-           d_prev=None):
+           d_prev=None, progress_dists=None):
     """Total reward and each term as it entered the total (shaping terms are 0 on a terminal).
     `lam` overrides the config's weights (a dict from weights(), possibly traced); d_prev is
-    the goal distance before the step (None: as d_goal, no progress)."""
+    the goal distance before the step (None: as d_goal, no progress); progress_dists, a pair
+    (before, after) of goal distances, replaces (d_prev, d_goal) in the progress term alone
+    (the path distances of env.progress_path)."""
     lam = weights(cfg) if lam is None else lam
     shaping = ~(reached | collided)
     z = jnp.zeros_like(d_goal)
+    before, after = progress_dists if progress_dists is not None else (
+        d_goal if d_prev is None else d_prev, d_goal)
     terms = {
         "goal": jnp.where(reached, lam["lambda1"], z),
         "collision": jnp.where(collided & ~reached, -lam["lambda2"], z),
@@ -66,7 +72,6 @@ def reward(cfg: EnvConfig, reached, collided, w, d_goal, min_range, r_p, lam: di
                               z),
         "wander": jnp.where(shaping, -lam["lambda6"] * r_p, z),
         "step": jnp.where(shaping, -lam["lambda7"], z),
-        "progress": jnp.where(shaping, lam["lambda_progress"] * (
-            (d_goal if d_prev is None else d_prev) - d_goal), z),
+        "progress": jnp.where(shaping, lam["lambda_progress"] * (before - after), z),
     }
     return sum(terms.values()), terms

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Tuple
+from typing import Optional, Tuple
 
 import flax.struct
 import jax
@@ -75,6 +75,9 @@ class WorldBank:
     n_dynamic: jax.Array  # (W,) int32 dynamic obstacles active in this world
     level_start: jax.Array  # (L,) first world of each level
     level_count: jax.Array  # (L,) worlds of each level
+    # (W, P, Gc, Gc) path distance to each pair's goal (envs/path_field.py), only where
+    # env.progress_path is on: None otherwise, and in banks not built by build_bank
+    goal_path: Optional[jax.Array]
 
     @property
     def n_worlds(self) -> int:
@@ -287,7 +290,7 @@ def stack_bank(parts, headings=None) -> WorldBank:
     return WorldBank(heading=jnp.asarray(headings, jnp.float32),
                      level_start=jnp.asarray(np.concatenate([[0], np.cumsum(counts)[:-1]]),
                                              jnp.int32),
-                     level_count=jnp.asarray(counts, jnp.int32), **cat)
+                     level_count=jnp.asarray(counts, jnp.int32), goal_path=None, **cat)
 
 
 def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
@@ -310,7 +313,11 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
         else:
             raise RuntimeError(f"level {lv + 1}: could not generate worlds with a reachable goal")
         parts.append(part)
-    return stack_bank(parts)
+    bank = stack_bank(parts)
+    if cfg.progress_path:
+        from envs import path_field
+        bank = bank.replace(goal_path=path_field.bank_fields(bank, cfg))
+    return bank
 
 
 def bank_from_occupancy(cfg: EnvConfig, occ, pairs, headings) -> WorldBank:
@@ -330,4 +337,4 @@ def bank_from_occupancy(cfg: EnvConfig, occ, pairs, headings) -> WorldBank:
                      heading=jnp.asarray(headings, jnp.float32),
                      n_dynamic=jnp.zeros(W, jnp.int32),
                      level_start=jnp.arange(W, dtype=jnp.int32),
-                     level_count=jnp.ones(W, jnp.int32))
+                     level_count=jnp.ones(W, jnp.int32), goal_path=None)

@@ -70,6 +70,7 @@ NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",
     "curriculum.clear_replay_on_switch": "a bool: only its spelling can be wrong (tested)",
     "curriculum.newest_level": "a bool: only its spelling can be wrong (tested)",
+    "env.progress_path": "a bool: only its spelling can be wrong (tested)",
 }
 WRONG_TYPE = {int: ["abc", "1.5", "", "1,2", "true"], float: ["abc", "", "1,2", "0x10"],
               bool: ["maybe", "2", ""]}
