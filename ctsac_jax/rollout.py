@@ -24,12 +24,13 @@ from envs.nav_env import NavEnv
 PLANNER_NAMES = ("rrt_star_dwa", "far")
 
 
-def rollout_policy(env: NavEnv, bank, world, agent, params, keys, max_steps: int, T: int):
+def rollout_policy(env: NavEnv, bank, world, agent, params, keys, max_steps: int, T: int,
+                   deterministic: bool = True):
     """All runs at once, of one world or of `world[i]` for run i; a finished run is frozen.
     Returns numpy arrays. The jitted rollout is built once per (env, agent, length) and takes
-    the bank and the worlds as data."""
+    the bank and the worlds as data. deterministic=False samples actions as training does."""
     R = keys.shape[0]
-    f = compiled_rollout(env, agent, max_steps, T)
+    f = compiled_rollout(env, agent, max_steps, T, deterministic)
     out, traj, start = f(bank, jnp.asarray(world, jnp.int32), params, keys)
     out = {k: np.asarray(v) for k, v in out.items()}
     traj = np.concatenate([np.asarray(start)[None], np.asarray(traj)], 0).transpose(1, 0, 2)
@@ -38,11 +39,11 @@ def rollout_policy(env: NavEnv, bank, world, agent, params, keys, max_steps: int
 
 
 @functools.lru_cache(maxsize=8)  # env and agent hash by identity
-def compiled_rollout(env: NavEnv, agent, max_steps: int, T: int):
-    return jax.jit(_make_rollout(env, agent, max_steps, T))
+def compiled_rollout(env: NavEnv, agent, max_steps: int, T: int, deterministic: bool = True):
+    return jax.jit(_make_rollout(env, agent, max_steps, T, deterministic))
 
 
-def _make_rollout(env: NavEnv, agent, max_steps: int, T: int):
+def _make_rollout(env: NavEnv, agent, max_steps: int, T: int, deterministic: bool = True):
     def rollout(bank, world, params, keys):
         R = keys.shape[0]
         worlds = jnp.broadcast_to(world, (R,))
@@ -58,7 +59,7 @@ def _make_rollout(env: NavEnv, agent, max_steps: int, T: int):
 
         def body(carry, k):
             st, (ho, hf, hv), done, out = carry
-            act = agent.act(params, ho, hf, hv, k, deterministic=True)
+            act = agent.act(params, ho, hf, hv, k, deterministic=deterministic)
             nxt = jax.vmap(lambda s, a: env.step_with(bank, s, a, auto_reset=False))(st, act)
             new = (nxt.done > 0) & ~done
             m = nxt.metrics
