@@ -301,9 +301,9 @@ def validate(cfg: Config) -> Config:
     # counted as 4 bytes each) and the world bank (uint8 occupancy + uint32 field per cell).
     replay_b = held * (cfg.env.obs_size + 2 + 4) * 4
     bank_b = cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.grid_size ** 2 * 5
-    if cfg.env.progress_path:  # a float32 field per stored pair, 2 x 2 cells (path_field.py)
+    if cfg.env.progress_path:  # a float32 path-distance field per stored pair (path_field.py)
         bank_b += (cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.pairs_per_world
-                   * (-(-cfg.env.grid_size // 2)) ** 2 * 4)
+                   * cfg.env.path_grid_size ** 2 * 4)
     # and, with validation on, its bank beside the six test worlds
     val_b = (t.val_worlds + 6) * cfg.env.grid_size ** 2 * 5 if t.val_every else 0
     limit, where = 64 * 2 ** 30, "the 64 GiB allowed where the device does not report its memory"

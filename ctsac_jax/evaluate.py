@@ -78,13 +78,17 @@ def plot_bars(res, out: str):
     plt.close(fig)
 
 
-def _save_trajectory_grid(fig, axes, n_used: int, out: str, dpi: int):
+TRAJECTORY_LEGEND = "trajectories (solid: success, dotted: failure, x: collision)"
+
+
+def save_trajectory_grid(fig, axes, n_used: int, out: str, dpi: int,
+                         title: str = TRAJECTORY_LEGEND):
     """Blank the grid's unused panels, title it with the line legend, write it and close it."""
     import matplotlib.pyplot as plt
     rows, cols = axes.shape
     for w in range(n_used, rows * cols):
         axes[w // cols, w % cols].axis("off")
-    fig.suptitle("trajectories (solid: success, dotted: failure, x: collision)", fontsize=9)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
@@ -121,7 +125,7 @@ def plot_trajectories(res, trajs, bank, cfg: EnvConfig, out: str, per_method: in
         ax.set_xticks([]), ax.set_yticks([]), ax.set_xlim(0, S), ax.set_ylim(0, S)
         if w == 0:
             ax.legend(fontsize=6, loc="lower right")
-    _save_trajectory_grid(fig, axes, W, out, dpi=110)
+    save_trajectory_grid(fig, axes, W, out, dpi=110)
 
 
 def write_outputs(res, trajs, bank, cfg, out_dir: str):
@@ -276,7 +280,7 @@ def plot_suite_trajectories(res, trajs, worlds, out: str, per_method: int = 10):
         ax.set_xlim(ox, ox + S), ax.set_ylim(oy, oy + S)
         if w == 0:
             ax.legend(fontsize=6, loc="lower right")
-    _save_trajectory_grid(fig, axes, W, out, dpi=90)
+    save_trajectory_grid(fig, axes, W, out, dpi=90)
 
 
 def write_suite_outputs(res, trajs, worlds, out_dir: str):

@@ -17,6 +17,7 @@ class ConfigError(ValueError):
 
 # Grid cells per side: a world's distance field costs O(side^3) to build (envs/grid.py).
 MAX_GRID = 8192
+PATH_FACTOR = 2  # fine cells per side of a path-field cell: 0.2 m at cell_size 0.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +102,12 @@ class EnvConfig:
     @property
     def grid_size(self) -> int:
         return int(round(self.arena_size / self.cell_size))
+
+    @property
+    def path_grid_size(self) -> int:
+        """Cells per side of the path-distance fields (envs/path_field.py, env.progress_path):
+        PATH_FACTOR x PATH_FACTOR fine cells each."""
+        return -(-self.grid_size // PATH_FACTOR)
 
     @property
     def unroll(self) -> int:

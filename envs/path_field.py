@@ -21,9 +21,8 @@ import jax
 import jax.numpy as jnp
 
 from envs import raycast
-from envs.config import EnvConfig
+from envs.config import PATH_FACTOR, EnvConfig
 
-PATH_FACTOR = 2  # fine cells per coarse cell side: 0.2 m cells at cell_size 0.1
 UNREACHABLE = 1e6
 
 # The 8 neighbours (row, column offsets) and the length of the step to each, in coarse cells.
@@ -36,7 +35,7 @@ def coarse_cell(cfg: EnvConfig) -> float:
 
 
 def coarse_side(cfg: EnvConfig) -> int:
-    return -(-cfg.grid_size // PATH_FACTOR)
+    return cfg.path_grid_size
 
 
 def coarse_free(field, cfg: EnvConfig):

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import grid
+from envs import grid, path_field
 from envs.config import EnvConfig
 
 
@@ -315,7 +315,6 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
         parts.append(part)
     bank = stack_bank(parts)
     if cfg.progress_path:
-        from envs import path_field
         bank = bank.replace(goal_path=path_field.bank_fields(bank, cfg))
     return bank
 

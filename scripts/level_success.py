@@ -75,6 +75,8 @@ def plot(path, bank, cfg, runs, lv, first, n, out, trajs):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ctsac_jax.evaluate import save_trajectory_grid
+
     cols = min(4, n)
     rows = -(-n // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), squeeze=False)
@@ -93,12 +95,8 @@ def plot(path, bank, cfg, runs, lv, first, n, out, trajs):
         ax.set_xticks([]), ax.set_yticks([])
         sr = out["success"][w * runs:(w + 1) * runs].mean()
         ax.set_title(f"level {lv}, world {w + 1}: success {sr:.2f}", fontsize=9)
-    for w in range(n, rows * cols):
-        axes[w // cols, w % cols].axis("off")
-    fig.suptitle("mean actions; green: goal, red x: collision, blue: time-out", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    save_trajectory_grid(fig, axes, n, path, dpi=80,
+                         title="mean actions; green: goal, red x: collision, blue: time-out")
 
 
 if __name__ == "__main__":
