@@ -1,0 +1,94 @@
+"""The figures docs/BENCHMARKS.md quotes from a run's metrics.jsonl: stage times, each level's
+success in blocks of chunks, the outcome rates over the last chunks of the final stage, and
+(--same-as) whether another run logged the same values.
+
+    python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
+
+RUN_DIR holds metrics.jsonl (and summary.json, whose stage times are printed if present)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+# Fields that measure the machine, not the run: two runs of the same computation differ there.
+CLOCK = ("time_s", "wall_s")
+
+
+def records(run: str):
+    with open(os.path.join(run, "metrics.jsonl")) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def level_blocks(recs, level: int, block: int):
+    """[(time_s of the block's first chunk, success rate, episodes)] over the chunks that ended
+    episodes of `level`, `block` such chunks at a time (episode-weighted)."""
+    key_n, key_s = f"level{level}/episodes", f"level{level}/success"
+    rows = [r for r in recs if r.get(key_n)]
+    out = []
+    for i in range(0, len(rows), block):
+        b = rows[i:i + block]
+        n = sum(r[key_n] for r in b)
+        out.append((b[0]["time_s"], sum(r[key_s] * r[key_n] for r in b) / n, n))
+    return out
+
+
+def last_rates(recs, last: int):
+    """(stage, {success, collision, timeout}) over the last `last` chunks of the final stage,
+    episode-weighted."""
+    stage = recs[-1]["stage"]
+    b = [r for r in recs if r["stage"] == stage][-last:]
+    n = sum(r["episodes"] for r in b)
+    return stage, {k: sum(r[k] * r["episodes"] for r in b) / max(n, 1)
+                   for k in ("success", "collision", "timeout")}
+
+
+def differing(a, b):
+    """(chunks compared, values that differ) over the chunks both runs logged, clocks aside."""
+    n = min(len(a), len(b))
+    bad = sum(1 for x, y in zip(a[:n], b[:n]) for k in set(x) | set(y)
+              if k not in CLOCK and "per_s" not in k and x.get(k) != y.get(k))
+    return n, bad
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run")
+    ap.add_argument("--block", type=int, default=40, help="chunks with a level's episodes a block")
+    ap.add_argument("--last", type=int, default=100, help="final-stage chunks for the rates")
+    ap.add_argument("--same-as", default=None, help="another run to compare value for value")
+    a = ap.parse_args(argv)
+    if a.block < 1 or a.last < 1:
+        sys.exit("error: --block and --last must be >= 1")
+    try:
+        recs = records(a.run)
+    except OSError as e:
+        sys.exit(f"error: {a.run}: {e.strerror or e}")
+    if not recs:
+        sys.exit(f"error: {a.run}: metrics.jsonl holds no chunk")
+    summary = os.path.join(a.run, "summary.json")
+    if os.path.exists(summary):
+        s = json.load(open(summary))
+        print(f"env steps {s['env_steps']:,} ({s['env_steps_per_s']:,}/s), training loop "
+              f"{s['train_loop_s']} s, final stage {s['final_stage']}, window "
+              f"{s['window_success_rate']:.2f}")
+        for t in s["stage_times"][1:]:
+            print(f"  stage {t['stage']}: {t['time_s']} s into training, {t['env_steps']:,} env "
+                  f"steps")
+    levels = sorted({int(k[5:].split("/")[0]) for r in recs for k in r
+                     if k.startswith("level") and k.endswith("/episodes")})
+    for lv in levels:
+        print(f"level {lv} success by {a.block} chunks: " + " ".join(
+            f"{t:.0f}s:{sr:.2f}({n})" for t, sr, n in level_blocks(recs, lv, a.block)))
+    stage, rates = last_rates(recs, a.last)
+    print(f"last {a.last} chunks of stage {stage}: " + ", ".join(
+        f"{k} {v:.2f}" for k, v in rates.items()))
+    if a.same_as:
+        n, bad = differing(recs, records(a.same_as))
+        print(f"same as {a.same_as}: {n} chunks compared, {bad} values differ (clocks aside)")
+
+
+if __name__ == "__main__":
+    main()
