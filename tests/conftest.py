@@ -27,6 +27,20 @@ except ImportError:
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from ctsac_jax import compiled_memory  # noqa: E402
+
+# A worker compiles hundreds of programs; each keeps mapped regions while a cache holds it, and
+# past vm.max_map_count XLA aborts or segfaults (ctsac_jax/compiled_memory.py: a worker reached
+# 62,800 of 65,530 in a passing run; the runs that crashed came later in the same tests). One
+# test adds up to 7,300, so a quarter of the limit leaves room.
+_RELEASE_AT = (compiled_memory.map_limit() or 0) // 4
+
+
+def pytest_runtest_teardown(item, nextitem):
+    n = compiled_memory.mapped_regions()
+    if n is not None and _RELEASE_AT and n > _RELEASE_AT:
+        compiled_memory.release()
+
 
 from envs.config import EnvConfig  # noqa: E402
 
