@@ -89,7 +89,7 @@ def test_records_appear_every_val_every_chunks_and_best_loads(tmp_path):
     none; TensorBoard has them; RUN/best holds the best's actor, which policy_io and
     `python -m ctsac_jax.evaluate` load; summary.json names its chunk."""
     from ctsac_jax import policy_io
-    from ctsac_jax.evaluate import main as evaluate_main
+    from ctsac_jax.evaluate import evaluate_run, main as evaluate_main
     from ctsac_jax.train import run
 
     cfg = smoke(tmp_path, "train.val_every=2", f"train.total_env_steps={6 * CHUNK}")
@@ -119,6 +119,10 @@ def test_records_appear_every_val_every_chunks_and_best_loads(tmp_path):
     assert os.path.isfile(tmp_path / "eval" / "results.json")
     names = list(json.load(open(tmp_path / "eval" / "results.json"))["methods"])
     assert len(names) == 1 and names[0].endswith(" (best on validation)"), names
+    # The end-of-run evaluation labels both, each once.
+    evaluate_run(d, runs=1, max_steps=5, best_dir=os.path.join(d, "best"))
+    names = list(json.load(open(os.path.join(d, "eval", "results.json")))["methods"])
+    assert names == [f"{cfg.name} (last)", f"{cfg.name} (best on validation)"], names
 
 
 # ---- injected validation results: which checkpoint is kept ----------------------------------
