@@ -153,9 +153,7 @@ def evaluate_run(run_dir: str, runs: int = 100, max_steps: int = 1000, best_dir=
     methods = [PolicyMethod(run_dir)]
     if best_dir is not None:
         methods[0].name += " (last)"
-        methods.append(PolicyMethod(best_dir))
-        if not methods[1].name.endswith(" (best on validation)"):  # PolicyMethod names RUN/best
-            methods[1].name += " (best on validation)"
+        methods.append(PolicyMethod(best_dir))  # named "... (best on validation)" by best.json
     res, trajs, bank = evaluate(methods, methods[0].cfg.env, runs=runs, max_steps=max_steps)
     out = write_outputs(res, trajs, bank, methods[0].cfg.env, os.path.join(run_dir, "eval"))
     print(f"evaluation: {os.path.join(out, 'results.md')}")

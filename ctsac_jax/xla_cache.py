@@ -25,11 +25,10 @@ as torch brings it). With a bound, jax reads every entry's access-time file befo
 and a folder written without one (by an earlier version, or with the bound -1) has none: every
 write then fails with a warning, so enable() first gives such entries one (adopt).
 
-Test-suite workers have crashed (a segmentation fault or an abort) inside XLA:CPU while
-loading a program from this cache and, once with the cache off in the worker, while compiling
-one: late in a long suite, after hundreds of programs (2026-12-18). The cause is not known; it
-is not a half-written entry (jax's entries are compressed, and a cut one fails to decompress
-and is compiled again). No command start has crashed so far."""
+Test-suite workers that crashed inside XLA:CPU while loading a program from this cache (and
+once, with the cache off, while compiling one) had run out of memory mappings, not read a bad
+entry: ctsac_jax/compiled_memory.py. (jax's entries are compressed, and a cut one fails to
+decompress and is compiled again.)"""
 
 from __future__ import annotations
 

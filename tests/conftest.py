@@ -4,8 +4,8 @@ import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 # Many tests (and the CLI runs they start as subprocesses) compile the same world generators
-# and training chunks; XLA's persistent cache compiles each once per machine. It changes no result: a cache
-# entry is keyed by the program, the jax version and the backend.
+# and training chunks; XLA's persistent cache compiles each once per machine. It changes no
+# result: a cache entry is keyed by the program, the jax version and the backend.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       os.path.join(tempfile.gettempdir(), "ctsac-jax-test-xla-cache"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
