@@ -4,10 +4,11 @@ Every program XLA:CPU compiles keeps its machine code in mapped memory regions f
 cache holds the executable: jax's own caches, and the lru caches here that hold jitted builders
 (envs/worlds.py, envs/maps.py, ctsac_jax/rollout.py, ...). Linux caps a process at
 vm.max_map_count regions (65,530 by default); past it an mmap fails and XLA aborts or
-segfaults while compiling or loading a program. Reproduced here (2026-12-18) with the limit
-lowered to 12,000: "LLVM compilation error: Cannot allocate memory", then a segmentation
-fault. One long process that compiles hundreds of distinct programs reaches it: a worker of
-the full test suite held 62,800 regions in a run that passed, and the suite's crashes
+segfaults while compiling or loading a program. Reproduced here (2026-12-18,
+scripts/map_limit_crash.py) with the limit lowered to 12,000: "LLVM compilation error: Cannot
+allocate memory", then a segmentation fault. One long process that compiles hundreds of
+distinct programs reaches it: a worker of the full test suite held 62,800 regions in a run
+that passed (scripts/map_regions_plugin.py), and the suite's crashes
 ("Fatal Python error: Aborted", segmentation faults, in jax's compile and cache-load calls)
 came late in its runs, in the tests that compile the most.
 """
