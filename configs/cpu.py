@@ -5,8 +5,11 @@ per iteration (replay ratio 8), and the learning changes of configs/ours.py: the
 passes the audit (lambda4 = 0.2, the wander term bounded to 40 steps, progress 5 per metre
 along the free path), segment means and the last action in the observation, and the
 privileged demonstrator (4 of the 16 robots, its action the actor's regression target at
-weight 2). Measured on this machine (docs/LEVEL3.md, 2026-12-18): level 3 passed under the
-sound decision (stage 4) in 9 minutes; before these changes level 3 stayed at 0.3-0.55."""
+weight 2), and 3-step returns (agent.n_step = 3, time-out aware: sac.n_step_target).
+Measured on this machine (docs/LEVEL3.md, 2026-12-18): level 3 passed under the sound decision
+(stage 4) in 9 minutes; before these changes level 3 stayed at 0.3-0.55. With 3-step returns
+(section 8) stage 4 came at 301k and 370k env steps in two seeds, against 776k and 606k with
+one-step targets."""
 
 from ctsac_jax.config import AgentConfig, Config, CurriculumConfig, TrainConfig
 from envs.config import EnvConfig
@@ -22,7 +25,8 @@ def get_config() -> Config:
                                      enc_layers=1, dec_layers=1, dropout=0.0,
                                      critic_network="history_mlp", critic_hidden=(256, 256),
                                      batch_size=128, lr=1e-3, temperature="learned",
-                                     alpha0=0.1, tau=0.05, target_every=1, policy_every=1)),
+                                     alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
+                                     n_step=3)),
         curriculum=CurriculumConfig(mode="review"),
         train=TrainConfig(num_envs=16, replay_capacity=64_000, update_every=1, grad_steps=1,
                           learning_starts=2560, total_env_steps=50_000_000, max_minutes=9.0,

@@ -230,7 +230,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
         E, B = a.embed, a.batch_size
         sac = SAC(a, 36)
         st = sac.init(jax.random.PRNGKey(0))
-        T = a.history
+        T = sac.window()  # transitions per window: history + n_step - 1
         rng = np.random.default_rng(0)
         batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, 36)), jnp.float32),
                      first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.05),

@@ -48,7 +48,7 @@ class AgentConfig:
     weight_decay: float = 1e-4  # (ours) the paper uses weight decay without a value
     grad_clip: float = 0.5  # original code, per network
     gamma: float = 0.98  # paper III-B
-    n_step: int = 1  # (ours, SAC only) n-step return; 1 = the paper's one-step target
+    n_step: int = 1  # (ours) n-step return; 1 = the paper's one-step target
     tau: float = 0.005  # soft update of V target, original code
     target_every: int = 2  # V target and actor updated every 2 updates, original code
     policy_every: int = 2
@@ -229,7 +229,6 @@ def validate(cfg: Config) -> Config:
     need(a.grad_clip > 0, "agent.grad_clip", "must be positive")
     need(0 < a.gamma < 1, "agent.gamma", "must lie in (0, 1)")
     need(1 <= a.n_step <= 64, "agent.n_step", "must lie in 1..64")
-    need(a.n_step == 1 or a.algo == "sac", "agent.n_step", "n-step returns are SAC's only (TD3: 1)")
     need(0 < a.tau <= 1, "agent.tau", "must lie in (0, 1]")
     need(a.target_every >= 1, "agent.target_every", "must be >= 1")
     need(a.policy_every >= 1, "agent.policy_every", "must be >= 1")

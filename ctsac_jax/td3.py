@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 
 from ctsac_jax.networks import MLPNet
-from ctsac_jax.sac import hyper, scaled
+from ctsac_jax.sac import hyper, n_step_target, scaled
 
 
 @flax.struct.dataclass
@@ -69,8 +69,8 @@ class TD3:
         return hi + (lo - hi) * frac
 
     def window(self) -> int:
-        """Transitions per replayed window: T (one-step targets)."""
-        return self.cfg.history
+        """Transitions per replayed window: T (history; the last one learned) + n_step - 1."""
+        return self.cfg.history + self.cfg.n_step - 1
 
     def act(self, actor_params, obs_seq, first, valid, key, robot_steps=0, deterministic=False):
         a = self.pi(actor_params, obs_seq[:, -1:])[:, 0]
@@ -81,21 +81,22 @@ class TD3:
 
     @functools.partial(jax.jit, static_argnums=0)
     def update(self, state: TD3State, batch, key, alpha_eq8=None):
-        """Learns the last transition of each window (the networks see the current step only)."""
+        """Learns transition T-1 of each window (the networks see the current step only)
+        against the n-step target (sac.n_step_target; n = 1: the source's one-step target)."""
         a, hp = self.cfg, state.hp
+        T = a.history
         obs = batch["obs"]
-        S, S2 = obs[:, -2], obs[:, -1]
-        act = batch["action"][:, -1]
-        term = batch["term"][:, -1].astype(jnp.float32)
-        mask = 1.0 - batch["trunc"][:, -1].astype(jnp.float32)
+        S, S2 = obs[:, T - 1], obs[:, -1]  # the learned step and n steps on
+        act = batch["action"][:, T - 1]
+        ret, boot, mask = n_step_target(batch["reward"][:, T - 1:], batch["term"][:, T - 1:],
+                                        batch["trunc"][:, T - 1:], hp["gamma"])
         noise = jnp.clip(a.td3_policy_noise * jax.random.normal(key, act.shape),
                          -a.td3_noise_clip, a.td3_noise_clip)
         a2 = jnp.clip(self.pi(state.actor_target, S2) + noise, -1.0, 1.0)
         q = lambda p, s, ac: self.critic_net.apply({"params": p}, jnp.concatenate([s, ac], -1))[  # noqa
             ..., 0]
         qt = jax.vmap(q, in_axes=(0, None, None))(state.critic_target, S2, a2)
-        y = jax.lax.stop_gradient(hp["reward_scale"] * batch["reward"][:, -1]
-                                  + hp["gamma"] * (1.0 - term) * jnp.min(qt, 0))
+        y = jax.lax.stop_gradient(hp["reward_scale"] * ret + boot * jnp.min(qt, 0))
 
         def critic_loss(cp):
             qs = jax.vmap(q, in_axes=(0, None, None))(cp, S, act)

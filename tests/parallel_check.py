@@ -55,10 +55,11 @@ def main():
     out["warmup_env_diff"] = maxdiff(t1.env, t4.env)
     out["warmup_cur_diff"] = maxdiff(t1.cur, t4.cur)
     out["warmup_replay_diff"] = maxdiff(t1.replay, t4.replay)
-    start, robot = rb_mod.draw(t1.replay, jax.random.PRNGKey(5), 32, cfg.agent.history)
-    w1 = rb_mod.window(t1.replay, start, robot, cfg.agent.history)
+    W = plain.agent.window()  # transitions per replayed window: history + n_step - 1
+    start, robot = rb_mod.draw(t1.replay, jax.random.PRNGKey(5), 32, W)
+    w1 = rb_mod.window(t1.replay, start, robot, W)
     sampler = jax.jit(parallel.window_sampler(mesh, rb_mod.window), static_argnums=3)
-    w4 = sampler(t4.replay, start, robot, cfg.agent.history)
+    w4 = sampler(t4.replay, start, robot, W)
     out["window_exact"] = all(bool(jnp.array_equal(w1[k], w4[k])) for k in w1)
     out["window_batch_shard"] = list(w4["obs"].addressable_shards[0].data.shape)
 
@@ -68,9 +69,9 @@ def main():
     a1, a4 = t1.agent, jax.device_put(t1.agent, parallel.replicated(mesh))
     for i in range(3):
         k = jax.random.PRNGKey(10 + i)
-        start, robot = rb_mod.draw(t1.replay, k, 32, cfg.agent.history)
-        b1 = rb_mod.window(t1.replay, start, robot, cfg.agent.history)
-        b4 = sampler(t4.replay, start, robot, cfg.agent.history)
+        start, robot = rb_mod.draw(t1.replay, k, 32, W)
+        b1 = rb_mod.window(t1.replay, start, robot, W)
+        b4 = sampler(t4.replay, start, robot, W)
         n1, aux1 = upd(a1, b1, k, 0.1)
         n4, aux4 = upd(a4, b4, k, 0.1)
         if i == 0:
