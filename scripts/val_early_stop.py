@@ -23,7 +23,7 @@ import numpy as np
 
 
 def measure(cfg, agent, actor, reps: int, label: str) -> dict:
-    from ctsac_jax.rollout import _make_rollout
+    from ctsac_jax.rollout import compiled_rollout
     from ctsac_jax.validation import Validation
 
     if cfg.train.val_every == 0:
@@ -33,7 +33,7 @@ def measure(cfg, agent, actor, reps: int, label: str) -> dict:
     row = dict(policy=label, runs=int(len(v.world)), max_steps=int(v.max_steps))
     outs = {}
     for name, traj in (("early_stop", False), ("full_scan", True)):
-        f = jax.jit(_make_rollout(v.env, agent, v.max_steps, cfg.agent.history, True, traj))
+        f = compiled_rollout(v.env, agent, v.max_steps, cfg.agent.history, True, traj)
         t = time.perf_counter()
         c = f.lower(*args).compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t, 2)
