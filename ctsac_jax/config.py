@@ -63,6 +63,10 @@ class AgentConfig:
     # own included (as DAgger labels them): bc_weight x |tanh(mu) - a_expert|^2 joins the
     # actor's loss. The labels need the bank's path fields (env.progress_path).
     bc_weight: float = 0.0
+    # (ours, SAC only; 0 = off) Polyak rate, per actor update, of an averaged copy of the actor
+    # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
+    # the live actor still acts while training
+    actor_avg: float = 0.0
     # TD3 (DRL-robot-navigation, Cimurs et al.)
     td3_hidden: Tuple[int, ...] = (800, 600)
     td3_policy_noise: float = 0.2
@@ -238,6 +242,9 @@ def validate(cfg: Config) -> Config:
     need(a.alpha_decay >= 0, "agent.alpha_decay", "must be >= 0")
     need(a.reward_scale > 0, "agent.reward_scale", "must be positive")
     need(a.bc_weight >= 0, "agent.bc_weight", "must be >= 0")
+    need(0 <= a.actor_avg < 1, "agent.actor_avg", "must lie in [0, 1) (0: off)")
+    need(a.actor_avg == 0 or a.algo == "sac", "agent.actor_avg",
+         "averages SAC's actor only (agent.algo=sac)")
     need(a.bc_weight == 0 or a.algo == "sac", "agent.bc_weight",
          "the demonstrator's labels are SAC's only (TD3: 0)")
     need(a.bc_weight == 0 or cfg.env.progress_path, "agent.bc_weight",

@@ -147,13 +147,19 @@ def write_outputs(res, trajs, bank, cfg, out_dir: str):
     return out_dir
 
 
-def evaluate_run(run_dir: str, runs: int = 100, max_steps: int = 1000, best_dir=None):
+def evaluate_run(run_dir: str, runs: int = 100, max_steps: int = 1000, best_dir=None,
+                 live_dir=None):
     """The run's last policy on the test worlds, and with best_dir (RUN/best, the policy the
-    run recommends when validation is on) that one too, each labelled, into RUN/eval/."""
+    run recommends when validation is on) that one too, and with live_dir (RUN/live: the live
+    actor when the run's policy is the averaged one, agent.actor_avg) that one, each labelled,
+    into RUN/eval/."""
     methods = [PolicyMethod(run_dir)]
+    if best_dir is not None or live_dir is not None:
+        methods[0].name += " (last, averaged actor)" if live_dir else " (last)"
     if best_dir is not None:
-        methods[0].name += " (last)"
         methods.append(PolicyMethod(best_dir))  # named "... (best on validation)" by best.json
+    if live_dir is not None:
+        methods.append(PolicyMethod(live_dir))  # named "... (last, live actor)" by live.json
     res, trajs, bank = evaluate(methods, methods[0].cfg.env, runs=runs, max_steps=max_steps)
     out = write_outputs(res, trajs, bank, methods[0].cfg.env, os.path.join(run_dir, "eval"))
     print(f"evaluation: {os.path.join(out, 'results.md')}")

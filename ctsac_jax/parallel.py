@@ -27,6 +27,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 AXIS = "robots"
+# How long one process waits for the others at a join point (start, the first chunk, the
+# shutdown barrier). jax's defaults (300 s; 30 s for a gloo context, not settable) were too
+# short on a loaded 2-core machine, where one process can compile minutes after the other
+# (issue 26); a dead process is still found by the heartbeat (100 s), not by these.
+SYNC_TIMEOUT_S = int(os.environ.get("CTSAC_SYNC_TIMEOUT_S", "1800"))
 
 
 def initialize() -> bool:
@@ -43,12 +48,31 @@ def initialize() -> bool:
         jax.distributed.initialize(
             coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
             num_processes=int(os.environ["JAX_NUM_PROCESSES"]),
-            process_id=int(os.environ["JAX_PROCESS_ID"]))
+            process_id=int(os.environ["JAX_PROCESS_ID"]),
+            initialization_timeout=SYNC_TIMEOUT_S, shutdown_timeout_seconds=SYNC_TIMEOUT_S)
         return True
     if os.environ.get("CTSAC_DISTRIBUTED") == "1":
-        jax.distributed.initialize()
+        jax.distributed.initialize(initialization_timeout=SYNC_TIMEOUT_S,
+                                   shutdown_timeout_seconds=SYNC_TIMEOUT_S)
         return True
     return False
+
+
+def sync(name: str, timeout_s: int | None = None) -> None:
+    """Waits until every process of a multi-host job has reached `name` (one process: returns
+    at once). Before the first collective of a program: gloo gives the processes 30 s to meet
+    when it builds a device group's context, and a loaded host can be minutes late."""
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed  # the coordination service's client (orbax uses it too)
+
+    distributed.global_state.client.wait_at_barrier(
+        f"ctsac/{name}", timeout_in_ms=1000 * (timeout_s or SYNC_TIMEOUT_S))
+
+
+def local(tree):
+    """Each array on one device of this process (a mesh copies replicated ones on each)."""
+    return jax.tree.map(lambda x: x.addressable_data(0) if isinstance(x, jax.Array) else x, tree)
 
 
 def make_mesh(n: int = 0) -> Mesh:

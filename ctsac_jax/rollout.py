@@ -144,6 +144,8 @@ class PolicyMethod:
         self.path = path
         if os.path.isfile(os.path.join(path, "best.json")):  # RUN/best beside RUN in a table
             self.name += " (best on validation)"
+        elif os.path.isfile(os.path.join(path, "live.json")):  # RUN/live (agent.actor_avg)
+            self.name += " (last, live actor)"
 
     def run(self, env, bank, world, keys, max_steps):
         return rollout_policy(env, bank, world, self.agent, self.params, keys, max_steps,

@@ -44,6 +44,9 @@ class SACState:
     alpha_opt: optax.OptState
     step: jax.Array
     hp: dict  # scalar settings, see hyper()
+    # agent.actor_avg > 0: a Polyak average of the actor, the policy a run evaluates and saves
+    # (eval_params); None when off, so the state and its checkpoints are as before
+    actor_avg: dict | None = None
 
 
 AGENT_HYPER = ("lr", "tau", "gamma", "reward_scale", "alpha0", "target_entropy")
@@ -149,7 +152,8 @@ class SAC:
         return SACState(actor=actor, critic=critic, v_target=v_target,
                         actor_opt=self.actor_tx.init(actor), critic_opt=self.critic_tx.init(critic),
                         log_alpha=log_alpha, alpha_opt=self.alpha_tx.init(log_alpha),
-                        step=jnp.zeros((), jnp.int32), hp=dict(hp))
+                        step=jnp.zeros((), jnp.int32), hp=dict(hp),
+                        actor_avg=actor if self.cfg.actor_avg > 0 else None)
 
     # ---- acting ---------------------------------------------------------------------------
     def policy_out(self, actor_params, obs_seq, seg, train=False, rngs=None):
@@ -157,7 +161,14 @@ class SAC:
         return networks.split_actor(out, self.cfg.log_std_min, self.cfg.log_std_max)
 
     def policy_params(self, state: SACState):
+        """The actor that acts while training (and explores)."""
         return state.actor
+
+    def eval_params(self, state: SACState):
+        """The actor a run validates, checkpoints as its policy and evaluates: the averaged one
+        when agent.actor_avg > 0 (issue 24: the live actor's test-world outcomes flipped
+        between validations while training success stayed flat), else the live one."""
+        return state.actor if state.actor_avg is None else state.actor_avg
 
     def select(self, actor_params, obs_seq, first, valid):
         """Actor Select: (mu, log_std) (N, A) from each robot's last T observations."""
@@ -248,6 +259,11 @@ class SAC:
         tau = hp["tau"]
         v_target = jax.tree.map(lambda t, v: jnp.where(do_t, (1 - tau) * t + tau * v, t),
                                 state.v_target, v_now)
+        actor_avg = state.actor_avg
+        if actor_avg is not None:  # follows the actor at each of its updates
+            k = a.actor_avg
+            actor_avg = jax.tree.map(lambda m, p: jnp.where(do_pi, (1 - k) * m + k * p, m),
+                                     actor_avg, actor)
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if a.temperature == "learned":
             g = -(aux["logp"] + hp["target_entropy"])
@@ -257,4 +273,4 @@ class SAC:
         aux.pop("logp")
         return state.replace(actor=actor, critic=critic, v_target=v_target, actor_opt=actor_opt,
                              critic_opt=critic_opt, log_alpha=log_alpha, alpha_opt=alpha_opt,
-                             step=state.step + 1), aux
+                             step=state.step + 1, actor_avg=actor_avg), aux

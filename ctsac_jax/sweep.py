@@ -189,7 +189,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
         status = "interrupted"
     for f in files:
         f.close()
-    actors = jax.device_get(tr.agent.policy_params(ts.agent))
+    actors = jax.device_get(tr.agent.eval_params(ts.agent))  # the averaged actor if on
     finished = np.asarray(jax.device_get(ts.cur.finished))
     out = []
     for i, d in enumerate(dirs):

@@ -56,6 +56,9 @@ class TD3:
     def policy_params(self, state: TD3State):
         return state.actor
 
+    def eval_params(self, state: TD3State):
+        return state.actor  # (agent.actor_avg is SAC's: config.validate)
+
     def pi(self, actor_params, obs):
         return jnp.tanh(self.actor_net.apply({"params": actor_params}, obs))
 

@@ -80,6 +80,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     os.makedirs(run_dir, exist_ok=True)
     # Several hosts: host 0 writes the run's files; the others log to their own subfolder.
     primary = jax.process_index() == 0
+    averaged = cfg.agent.actor_avg > 0  # validate, save and evaluate the averaged actor
     log_dir = run_dir if primary else os.path.join(run_dir, f"process{jax.process_index()}")
     os.makedirs(log_dir, exist_ok=True)
     quiet = quiet or not primary
@@ -126,7 +127,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             if val:
                 check_disjoint(val.hashes, trainer.bank, "the refreshed training bank")
         if val:
-            val.resume(ckpt, step, progress.get("best"), trainer.agent.policy_params(ts.agent))
+            val.resume(ckpt, step, progress.get("best"), trainer.agent.eval_params(ts.agent))
         say(f"resumed from checkpoint {step} at {int(ts.env_steps):,} env steps")
     chunk = trainer.jit_chunk()
     t = time.time()
@@ -135,13 +136,17 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     say(f"compiled the training chunk in {compile_s:.1f} s")
     if val:
         t = time.time()
-        val.compile(trainer.agent.policy_params(ts.agent))
+        val.compile(trainer.agent.eval_params(ts.agent))
         say(f"compiled the validation rollout in {time.time() - t:.1f} s")
     log = RunLog(log_dir, cfg.train.total_env_steps, int(ts.env_steps), quiet=quiet,
                  max_minutes=cfg.train.max_minutes, t0=t_start)
     stage_times = progress["stage_times"]
     book = ChunkBook(trainer.loss_keys, trainer.N, stage_times, int(ts.cur.stage),
                      int(ts.env_steps))
+    if jax.process_count() > 1:  # every host compiled: the first chunk's collectives meet in time
+        t = time.time()
+        parallel.sync("compiled")
+        say(f"hosts met after compiling (waited {time.time() - t:.1f} s here)")
     elapsed0 = progress["elapsed_s"]
     t_loop = time.time()
     status, last_good = "budget", progress["chunks"]
@@ -153,7 +158,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         if val and val.best is not None:
             prog["best"] = val.best
             best = None if val.best_actor is None else dict(actor=val.best_actor)
-        ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.policy_params(ts_.agent)),
+        ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.eval_params(ts_.agent)),
                   best=best)
 
     old_term = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
@@ -168,8 +173,10 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             rec = book.record(st, int(ts.env_steps), int(ts.updates), elapsed)
             if val and progress["chunks"] % cfg.train.val_every == 0:
                 try:
-                    rec.update(val(trainer.agent.policy_params(ts.agent), progress["chunks"],
+                    rec.update(val(trainer.agent.eval_params(ts.agent), progress["chunks"],
                                    rec["env_steps"]))
+                    if averaged:  # the live actor too, recorded beside it (never the best)
+                        rec.update(val.record(trainer.agent.policy_params(ts.agent), "live/"))
                     if not quiet:
                         log.message(val.line(rec, progress["chunks"]))
                 except KeyboardInterrupt:  # the chunk is still logged and checkpointed
@@ -213,6 +220,16 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     if last_good != progress["chunks"]:
         save(ts, progress["chunks"])
     ckpt.close()
+    live_dir = None
+    if averaged:  # the checkpoints' policy is the averaged actor; the live one beside it
+        from ctsac_jax import policy_io
+
+        live_dir = os.path.join(run_dir, "live")
+        policy_io.save(live_dir, cfg, jax.device_get(parallel.local(
+            trainer.agent.policy_params(ts.agent))), progress["chunks"])
+        if primary:  # PolicyMethod names it "(live actor)" by this file
+            with open(os.path.join(live_dir, "live.json"), "w") as f:
+                json.dump(dict(chunk=progress["chunks"], env_steps=int(ts.env_steps)), f)
     wall = time.time() - t_start
     recs = [json.loads(x) for x in open(os.path.join(log_dir, "metrics.jsonl"))]
     lvl1 = [r["level1/success"] for r in recs if "level1/success" in r]
@@ -243,9 +260,11 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
 
         # with validation on, the run recommends RUN/best: both are scored, labelled
         best_dir = val.dir if val and val.best is not None else None
-        res = evaluate_run(run_dir, runs=cfg.train.eval_episodes, best_dir=best_dir)
+        res = evaluate_run(run_dir, runs=cfg.train.eval_episodes, best_dir=best_dir,
+                           live_dir=live_dir)
         summary["end_evaluation"] = dict(
-            recommended="best on validation" if best_dir else "last",
+            recommended=("best on validation" if best_dir else "last")
+            + (" (averaged actor)" if averaged else ""),
             runs_per_world=cfg.train.eval_episodes,
             policies={name: dict(path=m["source"], SR=m["overall"]["SR"]["value"],
                                  per_world_SR=[w["SR"]["value"] for w in m["per_world"]])

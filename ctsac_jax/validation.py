@@ -189,8 +189,9 @@ class Validation:
     @staticmethod
     def _local(actor):
         """The actor on one device of this process (a mesh copies it whole on each)."""
-        return jax.tree.map(lambda x: x.addressable_data(0) if isinstance(x, jax.Array) else x,
-                            actor)
+        from ctsac_jax.parallel import local
+
+        return local(actor)
 
     def rollout(self, actor) -> dict:
         """Every run's outcomes (evaluate's arrays: success, collision, timeout, steps, ...),
@@ -217,11 +218,18 @@ class Validation:
             self.write_best()
         return res
 
+    def record(self, actor, prefix: str) -> dict:
+        """Another actor's validation and test fields, each key prefixed; never the best."""
+        return {prefix + k: v for k, v in self.measure(actor).items()}
+
     def line(self, res: dict, chunk: int) -> str:
         b = self.best
+        live = (f" | live actor: val SR {res['live/val/success']:.2f}, test SR "
+                f"{res['live/test/success']:.2f}" if "live/val/success" in res else "")
         return (f"validation at chunk {chunk}: val SR {res['val/success']:.2f} (collision "
                 f"{res['val/collision']:.2f}) | test SR {res['test/success']:.2f} | best val SR "
-                f"{b['val/success']:.2f} at chunk {b['chunk']} | {res['val/seconds']:.1f} s")
+                f"{b['val/success']:.2f} at chunk {b['chunk']} | {res['val/seconds']:.1f} s"
+                + live)
 
     # ---- the best policy --------------------------------------------------------------------
     def write_best(self):
