@@ -1,0 +1,88 @@
+"""tests/test_parallel.py::test_two_hosts_train_together's two processes under load (issue 26,
+item 5): starts LOADS CPU training runs, waits WAIT s, runs the two jax.distributed processes
+of the test from the checkout TREE, prints when each exits and with what, and the first error
+line of each log (p0.log, p1.log in the run's temporary folder). A process still running 20 s
+after the other exited is dumped with py-spy, when installed.
+
+    python scripts/two_hosts_under_load.py --tree . --loads 2 --trials 2
+"""
+
+import argparse
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def two_hosts(tree: str) -> list:
+    tmp = tempfile.mkdtemp(prefix="twohosts")
+    args = [sys.executable, "-u", "-m", "ctsac_jax.train", "--config", "smoke",
+            f"train.run_dir={tmp}", "train.num_envs=8", "agent.batch_size=32",
+            "agent.network=mlp", "agent.critic_network=mlp", "train.total_env_steps=160",
+            "train.chunk_rounds=10", "train.checkpoint_every=1"]
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    t0 = time.time()
+    logs = [open(os.path.join(tmp, f"p{i}.log"), "w") for i in range(2)]
+    procs = [subprocess.Popen(args, cwd=tree, stdout=logs[i], stderr=subprocess.STDOUT, env=dict(
+        os.environ, PYTHONPATH=os.path.abspath(tree), JAX_NUM_PROCESSES="2",
+        JAX_COORDINATOR_ADDRESS=f"localhost:{port}", JAX_PROCESS_ID=str(i),
+        XLA_FLAGS="--xla_force_host_platform_device_count=2")) for i in range(2)]
+    done, dumped = {}, 0
+    while len(done) < 2:
+        for i, p in enumerate(procs):
+            if i not in done and p.poll() is not None:
+                done[i] = time.time() - t0
+                print(f"  process {i} exited rc {p.returncode} at {done[i]:.1f} s", flush=True)
+        if (len(done) == 1 and shutil.which("py-spy") and dumped < 3
+                and time.time() - t0 - min(done.values()) > 20 + 60 * dumped):
+            (i,) = [j for j in range(2) if j not in done]
+            print(f"  py-spy dump of process {i} at {time.time() - t0:.1f} s", flush=True)
+            subprocess.run(["py-spy", "dump", "--pid", str(procs[i].pid)])
+            dumped += 1
+        time.sleep(0.5)
+    for i in range(2):
+        text = open(os.path.join(tmp, f"p{i}.log")).read()
+        for pat in (r"JaxRuntimeError.{0,150}", r"Barrier timed out.{0,50}", r"hosts met.*"):
+            m = re.search(pat, text)
+            if m:
+                print(f"  p{i}: {m.group(0)}")
+    print(f"  logs: {tmp}/p0.log, p1.log")
+    return [procs[i].returncode for i in range(2)]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tree", default=".", help="the checkout whose train.py the test runs")
+    ap.add_argument("--loads", type=int, default=2, help="CPU training runs beside it")
+    ap.add_argument("--load-minutes", type=float, default=4.0)
+    ap.add_argument("--wait", type=float, default=45.0, help="s between the loads and the test")
+    ap.add_argument("--trials", type=int, default=1)
+    a = ap.parse_args()
+    fails = 0
+    for t in range(a.trials):
+        loads = [subprocess.Popen([sys.executable, "-m", "ctsac_jax.train",
+                                   f"train.max_minutes={a.load_minutes}", f"train.seed={3 + i}",
+                                   f"train.run_dir={tempfile.mkdtemp(prefix='load')}"],
+                                  cwd=a.tree, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  env=dict(os.environ, PYTHONPATH=os.path.abspath(a.tree)))
+                 for i in range(a.loads)]
+        time.sleep(a.wait if a.loads else 0)
+        print(f"trial {t + 1}, {a.loads} load(s), {time.strftime('%H:%M:%S', time.gmtime())} UTC",
+              flush=True)
+        rcs = two_hosts(a.tree)
+        fails += any(rcs)
+        for p in loads:
+            p.wait()
+    print(f"{a.trials - fails} of {a.trials} passed")
+    return 1 if fails else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

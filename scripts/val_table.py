@@ -1,0 +1,60 @@
+"""The validations of a run, one row each (from RUN/metrics.jsonl): env steps, val SR and
+test SR with the six test worlds' SR, for the run's policy and, with agent.actor_avg, for the
+live actor beside it (live/...), and how often a test world's outcome flipped between
+successive validations (a world "flips" when its SR moves by 0.5 or more).
+
+    python scripts/val_table.py RUN [--markdown]
+"""
+
+import argparse
+import json
+import os
+import sys
+
+WORLDS = [f"T{i}" for i in range(1, 7)]
+
+
+def rows(run_dir: str, prefix: str = ""):
+    out = []
+    for line in open(os.path.join(run_dir, "metrics.jsonl")):
+        r = json.loads(line)
+        if prefix + "val/success" in r:
+            out.append(dict(env_steps=r["env_steps"], val=r[prefix + "val/success"],
+                            test=r[prefix + "test/success"],
+                            worlds=[r[f"{prefix}test/{w}"] for w in WORLDS]))
+    return out
+
+
+def flips(rs) -> int:
+    return sum(abs(a - b) >= 0.5 for x, y in zip(rs, rs[1:])
+               for a, b in zip(x["worlds"], y["worlds"]))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir")
+    ap.add_argument("--markdown", action="store_true")
+    a = ap.parse_args(argv)
+    policies = [("run's policy", "")]
+    if rows(a.run_dir, "live/"):
+        policies = [("averaged actor", ""), ("live actor", "live/")]
+    for name, prefix in policies:
+        rs = rows(a.run_dir, prefix)
+        print(f"\n{name}: {len(rs)} validations, {flips(rs)} world flips (|dSR| >= 0.5) "
+              f"between successive ones")
+        head = ["env steps", "val SR", "test SR", *WORLDS]
+        if a.markdown:
+            print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
+        else:
+            print("  ".join(f"{h:>9}" for h in head))
+        for r in rs:
+            cells = [f"{r['env_steps']:,}", f"{r['val']:.2f}", f"{r['test']:.2f}",
+                     *[f"{x:.2f}" for x in r["worlds"]]]
+            print("| " + " | ".join(cells) + " |" if a.markdown
+                  else "  ".join(f"{c:>9}" for c in cells))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
