@@ -11,7 +11,6 @@ import argparse
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -19,20 +18,14 @@ import time
 
 
 def two_hosts(tree: str) -> list:
+    sys.path.insert(0, os.path.join(os.path.abspath(tree), "tests"))
+    import two_hosts  # the test's own processes (tests/two_hosts.py of that checkout)
+
     tmp = tempfile.mkdtemp(prefix="twohosts")
-    args = [sys.executable, "-u", "-m", "ctsac_jax.train", "--config", "smoke",
-            f"train.run_dir={tmp}", "train.num_envs=8", "agent.batch_size=32",
-            "agent.network=mlp", "agent.critic_network=mlp", "train.total_env_steps=160",
-            "train.chunk_rounds=10", "train.checkpoint_every=1"]
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        port = s.getsockname()[1]
     t0 = time.time()
     logs = [open(os.path.join(tmp, f"p{i}.log"), "w") for i in range(2)]
-    procs = [subprocess.Popen(args, cwd=tree, stdout=logs[i], stderr=subprocess.STDOUT, env=dict(
-        os.environ, PYTHONPATH=os.path.abspath(tree), JAX_NUM_PROCESSES="2",
-        JAX_COORDINATOR_ADDRESS=f"localhost:{port}", JAX_PROCESS_ID=str(i),
-        XLA_FLAGS="--xla_force_host_platform_device_count=2")) for i in range(2)]
+    procs = two_hosts.start(os.path.abspath(tree), tmp, stdout=logs,
+                            stderr=subprocess.STDOUT)
     done, dumped = {}, 0
     while len(done) < 2:
         for i, p in enumerate(procs):

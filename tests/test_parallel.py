@@ -104,27 +104,18 @@ def test_uneven_split_is_one_clear_line():
 @pytest.mark.slow
 def test_two_hosts_train_together(tmp_path):
     """Two processes of 2 CPU devices each, joined by jax.distributed (gloo): one run folder,
-    one checkpoint (resuming on another device count: the 4-device test above)."""
-    args = [sys.executable, "-m", "ctsac_jax.train", "--config", "smoke",
-            f"train.run_dir={tmp_path}", "train.num_envs=8", "agent.batch_size=32",
-            "agent.network=mlp", "agent.critic_network=mlp", "train.total_env_steps=160",
-            "train.chunk_rounds=10", "train.checkpoint_every=1"]
-    import socket
+    one checkpoint (resuming on another device count: the 4-device test above); they meet
+    before the first chunk (on a loaded machine gloo's 30 s to build their device group was
+    too short without it: scripts/two_hosts_under_load.py)."""
+    import two_hosts
 
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        port = s.getsockname()[1]
-    procs = [subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, env=dict(
-                                  os.environ, PYTHONPATH=ROOT, JAX_NUM_PROCESSES="2",
-                                  JAX_COORDINATOR_ADDRESS=f"localhost:{port}",
-                                  JAX_PROCESS_ID=str(i),
-                                  XLA_FLAGS="--xla_force_host_platform_device_count=2"))
-             for i in range(2)]
+    procs = two_hosts.start(ROOT, str(tmp_path), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     outs = [p.communicate(timeout=1500) for p in procs]
     for p, (o, e) in zip(procs, outs):
         assert p.returncode == 0, e[-3000:]
     assert "on each of 4 devices (2 hosts)" in outs[0][0]
+    assert "hosts met after compiling" in outs[0][0]  # parallel.sync before the first chunk
     assert "run folder" not in outs[1][0]  # host 0 reports for the run
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert (run / "process1" / "metrics.jsonl").is_file() and (run / "summary.json").is_file()
