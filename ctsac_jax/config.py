@@ -67,6 +67,11 @@ class AgentConfig:
     # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
     # the live actor still acts while training
     actor_avg: float = 0.0
+    # (ours, SAC only; () = off) (from, to, factor): the actor's learning rate falls linearly
+    # from lr at update `from` to lr x factor at update `to` and stays there; the critics' and
+    # the temperature's do not (issue 24: the deterministic policy's test worlds churned while
+    # training success stood still)
+    actor_lr_decay: Tuple[float, ...] = ()
     # TD3 (DRL-robot-navigation, Cimurs et al.)
     td3_hidden: Tuple[int, ...] = (800, 600)
     td3_policy_noise: float = 0.2
@@ -247,6 +252,14 @@ def validate(cfg: Config) -> Config:
          "averages SAC's actor only (agent.algo=sac)")
     need(a.bc_weight == 0 or a.algo == "sac", "agent.bc_weight",
          "the demonstrator's labels are SAC's only (TD3: 0)")
+    d = a.actor_lr_decay
+    need(len(d) in (0, 3), "agent.actor_lr_decay",
+         "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")
+    need(len(d) != 3 or 0 <= d[0] < d[1], "agent.actor_lr_decay",
+         "FROM,TO,FACTOR needs 0 <= FROM < TO (updates)")
+    need(len(d) != 3 or 0 < d[2] <= 1, "agent.actor_lr_decay", "FACTOR must lie in (0, 1]")
+    need(not d or a.algo == "sac", "agent.actor_lr_decay",
+         "decays SAC's actor only (agent.algo=sac)")
     need(a.bc_weight == 0 or cfg.env.progress_path, "agent.bc_weight",
          "the demonstrator's labels follow the bank's path fields: set env.progress_path=true")
     need(len(a.td3_hidden) >= 1, "agent.td3_hidden", "must list widths")

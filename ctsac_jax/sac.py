@@ -66,6 +66,16 @@ def _decay_mask(min_ndim):
     return lambda params: jax.tree.map(lambda p: p.ndim >= min_ndim, params)
 
 
+def actor_lr_factor(step, decay):
+    """The actor's learning-rate multiplier at update `step` for agent.actor_lr_decay = (from,
+    to, factor): 1 until `from`, linear to `factor` at `to`, `factor` after (ours, issue 24)."""
+    if not decay:
+        return 1.0
+    lo, hi, f = decay
+    frac = jnp.clip((jnp.asarray(step, jnp.float32) - lo) / (hi - lo), 0.0, 1.0)
+    return 1.0 + (f - 1.0) * frac
+
+
 def flat_adamw(weight_decay: float, decay_mask_fn, eps: float = 1e-8):
     """(ours) AdamW at learning rate 1 over all of a network's parameters as one vector: the
     same arithmetic as optax.adamw(1.0, weight_decay, mask=...), in a couple of kernels
@@ -250,7 +260,8 @@ class SAC:
         upd, critic_opt = self.critic_tx.update(g_critic, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, scaled(upd, hp["lr"]))
         upd, actor_opt_new = self.actor_tx.update(g_actor, state.actor_opt, state.actor)
-        actor_new = optax.apply_updates(state.actor, scaled(upd, hp["lr"]))
+        actor_new = optax.apply_updates(
+            state.actor, scaled(upd, hp["lr"] * actor_lr_factor(state.step, a.actor_lr_decay)))
         do_pi = (state.step % a.policy_every) == 0
         pick = lambda new, old: jax.tree.map(lambda n, o: jnp.where(do_pi, n, o), new, old)  # noqa
         actor, actor_opt = pick(actor_new, state.actor), pick(actor_opt_new, state.actor_opt)
