@@ -332,7 +332,7 @@ def main(argv=None):
     ap.add_argument("--motor-limit", default=None,
                     help="with --sim mjx: wheel motor torque limits in N m, comma-separated "
                          "(default 0.02,1.5)")
-    a = ap.parse_args(argv)
+    a = ap.parse_intermixed_args(argv)  # RUN_DIRs before and after options
     from ctsac_jax import xla_cache
 
     xla_cache.enable()  # before the first compile

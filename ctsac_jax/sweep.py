@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import glob
 import itertools
 import json
 import os
@@ -45,6 +46,18 @@ def parse_axes(overrides):
         else:
             plain.append(ov)
     return axes, plain
+
+
+def check_out(sweep_dir: str):
+    """Refuses a folder that already holds a sweep's checkpoints: the new agents would write into
+    the same agent_NN/checkpoints, orbax skips a step below the newest one there, and an
+    evaluation of the folder would then load the old sweep's policies (it did on 2026-12-19)."""
+    old = sorted(glob.glob(os.path.join(sweep_dir, "agent_*", "checkpoints", "*")))
+    if old:
+        raise ConfigError(f"--out {sweep_dir}: already holds a sweep's checkpoints "
+                          f"({os.path.relpath(old[0], sweep_dir)}, {len(old)} in all); their "
+                          f"policies would be mixed with this sweep's: give a new folder or "
+                          f"remove it")
 
 
 def agent_configs(base: Config, axes: dict, seeds: int):
@@ -210,8 +223,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     return summary
 
 
-def main(argv=None):
-    t_start = time.time()
+def parse(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ctsac_jax.sweep", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="default")
@@ -221,7 +233,14 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="sweep folder (default runs/sweep-NAME-TIME)")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("overrides", nargs="*")
-    a = ap.parse_args(argv)
+    # intermixed: `--seeds 3 agent.n_step=3` as well as `agent.n_step=3 --seeds 3` (the first
+    # was refused on the one GPU lent on 2026-12-19)
+    return ap.parse_intermixed_args(argv)
+
+
+def main(argv=None):
+    t_start = time.time()
+    a = parse(argv)
     from ctsac_jax import xla_cache
 
     xla_cache.enable()  # before the first compile
@@ -231,11 +250,12 @@ def main(argv=None):
         axes, plain = parse_axes(a.overrides)
         base = config_mod.validate(config_mod.apply_overrides(config_mod.load(a.config), plain))
         cfgs = agent_configs(base, axes, a.seeds)
+        out = a.out or os.path.join(base.train.run_dir,
+                                    f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+        check_out(out)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = a.out or os.path.join(base.train.run_dir,
-                                f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     minutes = base.train.max_minutes if a.minutes is None else a.minutes
     run(base, cfgs, out, minutes=minutes, quiet=a.quiet, t_start=t_start)
     return 0

@@ -283,7 +283,8 @@ def parse(argv=None):
                     help="continue the run in RUN_DIR from its last checkpoint")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("overrides", nargs="*", help="section.field=value, e.g. train.num_envs=512")
-    return ap.parse_args(argv)
+    # intermixed: overrides may come before and after options (`train.seed=2 --quiet x=y`)
+    return ap.parse_intermixed_args(argv)
 
 
 def main(argv=None):
