@@ -11,6 +11,7 @@ import jax
 import numpy as np
 
 from batches import random_batch
+from refusals import assert_refused
 from ctsac_jax import config as C
 from ctsac_jax.config import AgentConfig
 from ctsac_jax.sac import SAC
@@ -50,16 +51,10 @@ def test_off_by_default_the_state_is_as_before():
 
 
 def test_bad_rates_and_td3_are_refused_in_one_line():
-    base = C.load("smoke")
     for over, msg in ((["agent.actor_avg=1.0"], "must lie in [0, 1)"),
                       (["agent.actor_avg=-0.1"], "must lie in [0, 1)"),
                       (["agent.algo=td3", "agent.actor_avg=0.01"], "SAC's actor only")):
-        try:
-            C.validate(C.apply_overrides(base, over))
-        except C.ConfigError as e:
-            assert "agent.actor_avg" in str(e) and msg in str(e), e
-        else:
-            raise AssertionError(f"{over} accepted")
+        assert_refused(over, "agent.actor_avg", msg)
 
 
 def test_a_run_validates_saves_and_evaluates_the_averaged_actor(tmp_path):

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 
 from batches import random_batch
+from refusals import assert_refused
 from ctsac_jax import config as C
 from ctsac_jax.config import AgentConfig
 from ctsac_jax.sac import SAC, actor_lr_factor
@@ -54,18 +55,11 @@ def test_one_update_moves_the_actor_by_the_factor_and_the_critics_as_before():
 
 
 def test_bad_values_and_td3_are_refused_in_one_line():
-    base = C.load("smoke")
     for over, msg in ((["agent.actor_lr_decay=100,200"], "FROM,TO,FACTOR"),
                       (["agent.actor_lr_decay=300,200,0.1"], "FROM < TO"),
                       (["agent.actor_lr_decay=100,200,0"], "FACTOR must lie in (0, 1]"),
                       (["agent.actor_lr_decay=100,200,1.5"], "FACTOR must lie in (0, 1]"),
                       (["agent.algo=td3", "agent.actor_lr_decay=100,200,0.5"], "SAC's actor")):
-        try:
-            C.validate(C.apply_overrides(base, over))
-        except C.ConfigError as e:
-            assert "agent.actor_lr_decay" in str(e) and msg in str(e), e
-            assert "\n" not in str(e).strip()
-        else:
-            raise AssertionError(f"{over} accepted")
-    cfg = C.validate(C.apply_overrides(base, ["agent.actor_lr_decay=1e5,2e5,0.1"]))
+        assert_refused(over, "agent.actor_lr_decay", msg)
+    cfg = C.validate(C.apply_overrides(C.load("smoke"), ["agent.actor_lr_decay=1e5,2e5,0.1"]))
     assert cfg.agent.actor_lr_decay == (1e5, 2e5, 0.1)
