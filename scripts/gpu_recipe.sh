@@ -52,7 +52,8 @@ T_SWEEP=${SWEEP_S:-$(python -c "print(int($MIN*60+120))")}
 rm -rf /tmp/sweep /tmp/eval_test /tmp/eval_maps
 timeout $T_SWEEP python -m ctsac_jax.sweep --config ${CONFIG:-ctsac_gpu} --minutes "$MIN" --out /tmp/sweep $FAST "$@" \
   2>&1 | quiet | tee -a "$LOG" | tail -25
-if [ ! -f /tmp/sweep/sweep.json ]; then step "sweep failed: no sweep.json, nothing evaluated"; exit 1; fi
+if ! ls -d /tmp/sweep/agent_*/checkpoints/* >/dev/null 2>&1; then
+  step "sweep failed: no agent checkpoint, nothing to evaluate"; exit 1; fi
 cp /tmp/sweep/sweep.json /tmp/sweep/curves.png "$OUT"/ 2>/dev/null
 AGENTS=$(ls -d /tmp/sweep/agent_* 2>/dev/null)
 step "evaluate on the six test worlds"
