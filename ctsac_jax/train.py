@@ -22,7 +22,7 @@ import time
 import jax
 import numpy as np
 
-from ctsac_jax import config as config_mod, parallel, xla_cache
+from ctsac_jax import config as config_mod, host_info, parallel, xla_cache
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves, truncate_events
@@ -243,7 +243,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         env_steps_per_s=round(int(ts.env_steps) / max(time.time() - t_loop + elapsed0, 1e-9)),
         stage_times=stage_times,
         level1_success_first_last=[lvl1[0], lvl1[-1]] if lvl1 else None,
-        best_on_validation=val.summary() if val else None)
+        best_on_validation=val.summary() if val else None,
+        host=host_info.describe())  # runs match bit for bit only on one host key
     with open(os.path.join(log_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     png = plot_curves(log_dir)

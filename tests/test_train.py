@@ -151,6 +151,9 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     for f in ("config.json", "metrics.jsonl", "curves.png", "summary.json"):
         assert os.path.isfile(os.path.join(d, f)), f
     assert os.listdir(os.path.join(d, "tb"))
+    from ctsac_jax import host_info
+
+    assert json.load(open(os.path.join(d, "summary.json")))["host"] == host_info.describe()
     recs = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
     assert recs[-1]["env_steps"] == s["env_steps"] >= 1600
     assert [st for tag, st, _ in read_scalars(os.path.join(d, "tb")) if tag == "success"] == [
