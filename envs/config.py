@@ -80,6 +80,13 @@ class EnvConfig:
     # straight line (envs/path_field.py: a path-distance field per stored pair, 0.2 m cells,
     # built with the bank), so the term pulls through a wall's gap instead of into the wall.
     progress_path: bool = False
+    # (ours, issue 24) Detour pairs (envs/detour.py): in the levels listed (1-based) this share
+    # of each world's pairs gets a start whose free path to the goal is at least detour_ratio
+    # times the straight line (the test worlds failed ask for 1.9-2.6, training almost never
+    # did); 0 = off, the pairs as drawn. Needs progress_path (the pairs' path fields).
+    detour_share: float = 0.0
+    detour_levels: Tuple[int, ...] = (4, 5, 6)
+    detour_ratio: float = 1.5
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
     # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,
@@ -216,6 +223,12 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.goal_dist_scale > 0, "goal_dist_scale", "must be positive")
     need(cfg.goal_dist_clip > 0, "goal_dist_clip", "must be positive")
     need(cfg.turn_threshold >= 0, "turn_threshold", "must be >= 0")
+    need(0 <= cfg.detour_share <= 1, "detour_share", "must lie in [0, 1] (0: off)")
+    need(cfg.detour_ratio >= 1, "detour_ratio", "must be >= 1 (path over straight line)")
+    need(len(cfg.detour_levels) >= 1 and all(isinstance(x, int) and 1 <= x <= 6 for x in cfg.detour_levels),
+         "detour_levels", "must list levels among 1-6")
+    need(cfg.detour_share == 0 or cfg.progress_path, "detour_share",
+         "detour pairs are chosen on the pairs' path fields: set env.progress_path=true")
     for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7",
                 "lambda_progress"):
         need(getattr(cfg, lam) >= 0, lam, "reward weights are magnitudes and must be >= 0")

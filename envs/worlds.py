@@ -297,6 +297,7 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
                levels=range(len(LEVELS)), max_tries: int = 5) -> WorldBank:
     """The training bank: worlds_per_level worlds for each level, each with >= 1 valid pair."""
     K = worlds_per_level or cfg.worlds_per_level
+    key0 = key
     compile_levels(tuple(levels), cfg, K)
     parts = []
     for lv in levels:
@@ -316,6 +317,10 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
     bank = stack_bank(parts)
     if cfg.progress_path:
         bank = bank.replace(goal_path=path_field.bank_fields(bank, cfg))
+    if cfg.detour_share > 0:
+        from envs.detour import lengthen_pairs
+
+        bank, _ = lengthen_pairs(jax.random.fold_in(key0, 0xDE70), bank, cfg, list(levels))
     return bank
 
 

@@ -68,6 +68,9 @@ OUT_OF_RANGE = {
     "env.obs_delay": ["2,1", "0,51", "1"], "env.action_delay": ["-1,0"],
     "env.velocity_lag": ["0,11"], "env.slip": ["0,0.95"],
     **{f"env.lambda{i}": ["-1"] for i in range(1, 8)}, "env.lambda_progress": ["-1"],
+    # detour_share 0.5: the pairs' path fields are off in BASE
+    "env.detour_share": ["-0.1", "1.5", "0.5"], "env.detour_ratio": ["0.9"],
+    "env.detour_levels": ["", "0", "7", "3,9"],
 }
 NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",
