@@ -32,13 +32,12 @@ DETOUR_SPEED = 0.6  # of v_max: the slowest mean speed at which a lengthened pai
 RING = 1.0  # m: how closely the drawn start's path length follows its target
 
 
-def level_range(cfg: EnvConfig, level: int) -> tuple[float, float]:
-    """The straight start-goal distance range of a level (0-based), as the generator draws it."""
-    from envs.worlds import LEVELS
-
+def level_range(cfg: EnvConfig, pair_dist) -> tuple[float, float]:
+    """The straight start-goal distance range the generator draws a level's pairs in, from the
+    level's own range (envs/worlds.py LevelSpec.pair_dist) unless env.goal_distance is set."""
     if cfg.goal_distance != (0.0, 0.0):
         return tuple(float(x) for x in cfg.goal_distance)
-    lo, hi = LEVELS[level].pair_dist
+    lo, hi = pair_dist
     return float(lo), float(min(hi, 2.0 * cfg.arena_size))
 
 
@@ -80,10 +79,11 @@ def _world_fn(cfg: EnvConfig, n_swap: int):
     return one_world
 
 
-def lengthen_pairs(key, bank, cfg: EnvConfig, levels):
+def lengthen_pairs(key, bank, cfg: EnvConfig, levels, pair_dists):
     """(bank, found): `bank` with the first round(detour_share x pairs_per_world) pairs of each
     world of the detour levels re-started where a detour start exists; `found` (W, n_swap)
-    bool says which were. `levels` are the bank's levels in order (0-based, as build_bank's)."""
+    bool says which were. `levels` are the bank's levels in order (0-based, as build_bank's),
+    `pair_dists` their LevelSpec.pair_dist (passed in: envs/worlds.py imports this module)."""
     n_swap = int(round(cfg.detour_share * cfg.pairs_per_world))
     found = np.zeros((bank.n_worlds, n_swap), bool)
     if n_swap == 0:
@@ -93,10 +93,10 @@ def lengthen_pairs(key, bank, cfg: EnvConfig, levels):
     fn = _world_fn(cfg, n_swap)
     pairs = np.array(bank.pairs)
     starts, counts = np.asarray(bank.level_start), np.asarray(bank.level_count)
-    for i, lv in enumerate(levels):
+    for i, (lv, pair_dist) in enumerate(zip(levels, pair_dists)):
         if lv + 1 not in cfg.detour_levels:
             continue
-        lo, hi = level_range(cfg, lv)
+        lo, hi = level_range(cfg, pair_dist)
         max_path = DETOUR_SPEED * cfg.v_max * cfg.dt * cfg.max_steps[lv]
         for w in range(starts[i], starts[i] + counts[i]):
             new, f = fn(jax.random.fold_in(key, w), bank.occ[w], bank.goal_path[w],

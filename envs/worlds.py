@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import grid, path_field
+from envs import detour, grid, path_field
 from envs.config import EnvConfig
 
 
@@ -318,9 +318,8 @@ def build_bank(key, cfg: EnvConfig, worlds_per_level: int | None = None,
     if cfg.progress_path:
         bank = bank.replace(goal_path=path_field.bank_fields(bank, cfg))
     if cfg.detour_share > 0:
-        from envs.detour import lengthen_pairs
-
-        bank, _ = lengthen_pairs(jax.random.fold_in(key0, 0xDE70), bank, cfg, list(levels))
+        bank, _ = detour.lengthen_pairs(jax.random.fold_in(key0, 0xDE70), bank, cfg,
+                                        list(levels), [LEVELS[lv].pair_dist for lv in levels])
     return bank
 
 

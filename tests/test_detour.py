@@ -10,12 +10,13 @@ import pytest
 from envs import numpy_ref, path_field
 from envs.config import EnvConfig
 from envs.detour import DETOUR_SPEED, lengthen_pairs
-from envs.worlds import bank_from_occupancy, build_bank
+from envs.worlds import LEVELS, bank_from_occupancy, build_bank
 from refusals import assert_refused
 
 CFG = EnvConfig(worlds_per_level=2, pairs_per_world=4, progress_path=True, n_dynamic=0,
                 detour_share=1.0, detour_levels=(6,), detour_ratio=1.5)
 LEVEL6 = 5  # 0-based, as build_bank's levels
+RANGE6 = [LEVELS[LEVEL6].pair_dist]
 
 
 def _wall_world(cfg):
@@ -31,7 +32,7 @@ def _wall_world(cfg):
 
 def test_a_detour_start_against_dijkstra():
     bank = _wall_world(CFG)
-    out, found = lengthen_pairs(jax.random.PRNGKey(0), bank, CFG, [LEVEL6])
+    out, found = lengthen_pairs(jax.random.PRNGKey(0), bank, CFG, [LEVEL6], RANGE6)
     assert found.shape == (1, 4) and found[0, 0] and not found[0, 1:].any()  # n_pairs is 1
     start, goal = np.asarray(out.pairs[0, 0, :2]), np.asarray(out.pairs[0, 0, 2:])
     np.testing.assert_array_equal(goal, [15.0, 12.0])
@@ -52,8 +53,8 @@ def test_a_detour_start_against_dijkstra():
     assert numpy_ref.body_distance(np.asarray(bank.occ[0], bool), CFG.cell_size, start) >= (
         CFG.robot_radius + CFG.clearance - 1e-6)
     # many keys: the starts spread over the detours the goal offers, not one cell
-    starts = {tuple(np.asarray(lengthen_pairs(jax.random.PRNGKey(k), bank, CFG, [LEVEL6])[0]
-                               .pairs[0, 0, :2])) for k in range(8)}
+    starts = {tuple(np.asarray(lengthen_pairs(jax.random.PRNGKey(k), bank, CFG, [LEVEL6],
+                                              RANGE6)[0].pairs[0, 0, :2])) for k in range(8)}
     assert len(starts) >= 6
 
 
@@ -62,7 +63,7 @@ def test_nothing_changes_where_it_is_off_or_impossible():
     for cfg, levels in ((dataclasses.replace(CFG, detour_share=0.0), [LEVEL6]),
                         (dataclasses.replace(CFG, detour_levels=(4, 5)), [LEVEL6]),
                         (dataclasses.replace(CFG, detour_ratio=50.0), [LEVEL6])):
-        out, found = lengthen_pairs(jax.random.PRNGKey(0), bank, cfg, levels)
+        out, found = lengthen_pairs(jax.random.PRNGKey(0), bank, cfg, levels, RANGE6)
         assert not found.any()
         np.testing.assert_array_equal(out.pairs, bank.pairs)
 
