@@ -6,7 +6,7 @@ Why: the test worlds the CPU policies failed in five hours (T2 offices, T4 narro
 T6 maze) ask for paths of 39-51 m, 1.9-2.6 times the straight line; the training bank drawn by
 straight distance (envs/worlds.py) asks for that almost never: of the CPU default's 256 pairs a
 level, levels 4-6 hold 4, 0 and 23 with a ratio above 1.5 and 2 with a path above 30 m
-(docs/LEVEL3.md section 16, `python scripts/detour_ratio.py`). A reactive policy that never had
+(docs/LEVEL3.md section 17, `python scripts/detour_ratio.py`). A reactive policy that never had
 to drive away from its goal for 20 m is not expected to do it in a test world.
 
 The new start is drawn among the fine cells a start may take (reachable, clear of

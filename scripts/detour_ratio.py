@@ -1,6 +1,6 @@
 """How far round the training pairs go, level by level, against the six test worlds: the
 ratio of the free-path distance (envs/path_field.py) to the straight line from start to goal,
-and the path length (issue 24, docs/LEVEL3.md section 16).
+and the path length (issue 24, docs/LEVEL3.md section 17).
 
     python scripts/detour_ratio.py [--config cpu] [section.field=value ...]
 
