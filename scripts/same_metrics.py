@@ -1,0 +1,44 @@
+"""Whether two runs trained alike, chunk by chunk: the first chunk of RUN_A's metrics.jsonl
+where a field of RUN_B differs (every field of A's records but the seconds, time_s), or how
+many chunks agree (issue 24, docs/LEVEL3.md section 16: the same seed and code on two hosts).
+
+    python scripts/same_metrics.py RUN_A RUN_B"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+
+def records(run: str) -> list[dict]:
+    path = run if run.endswith(".jsonl") else os.path.join(run, "metrics.jsonl")
+    with open(path) as f:
+        return [json.loads(line) for line in f]
+
+
+def first_difference(a: list[dict], b: list[dict]):
+    """(chunk index, env steps, differing fields) of the first record that differs, else None
+    when the shorter run's every record agrees."""
+    for i, (x, y) in enumerate(zip(a, b)):
+        diff = [k for k in x if k != "time_s" and x[k] != y.get(k)]
+        if diff:
+            return i, x.get("env_steps"), diff
+    return None
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2:
+        sys.exit(__doc__.split("\n\n")[1].strip())
+    a, b = (records(r) for r in argv)
+    d = first_difference(a, b)
+    n = min(len(a), len(b))
+    if d is None:
+        print(f"identical over {n} chunks ({a[n - 1].get('env_steps'):,} env steps)")
+    else:
+        print(f"first difference at chunk {d[0] + 1} ({d[1]:,} env steps): {', '.join(d[2][:8])}")
+
+
+if __name__ == "__main__":
+    main()
