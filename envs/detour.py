@@ -50,9 +50,7 @@ def _world_fn(cfg: EnvConfig, n_swap: int):
     @jax.jit
     def one_world(key, occ, goal_path, pairs, n_pairs, lo, hi, max_path):
         occ = occ.astype(bool)
-        clear = grid.body_clearance(occ, c)
-        reach = grid.largest_component(clear >= cfg.robot_radius + 0.5 * c)
-        cand = (reach & (clear >= cfg.robot_radius + cfg.clearance)).reshape(-1)
+        cand = grid.start_candidates(occ, c, cfg.robot_radius, cfg.clearance)[1].reshape(-1)
 
         def one(k, field, pair):
             goal = pair[2:]

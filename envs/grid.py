@@ -139,3 +139,13 @@ def largest_component(mask):
                                  num_segments=n + 1)
     best = jnp.argmax(counts[:n])
     return (lab == best) & mask
+
+
+def start_candidates(occ, cell: float, robot_radius: float, clearance: float):
+    """(body clearance, the cells a start or goal may take): the largest region a robot's body
+    can reach (clearance >= robot_radius + half a cell) where the body keeps `clearance` more.
+    One definition for the pairs of envs/worlds.py and the detour starts of envs/detour.py, so
+    the two cannot drift apart."""
+    clear = body_clearance(occ, cell)
+    reach = largest_component(clear >= robot_radius + 0.5 * cell)
+    return clear, reach & (clear >= robot_radius + clearance)

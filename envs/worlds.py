@@ -180,9 +180,7 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
     26 m, in an open 20 m arena), instead of following the distance law of two uniform points
     (median about 9.6 m in a 20 m arena, rarely above 18 m)."""
     c = cfg.cell_size
-    clear = grid.body_clearance(occ, c)
-    reach = grid.largest_component(clear >= cfg.robot_radius + 0.5 * c)
-    cand = reach & (clear >= cfg.robot_radius + cfg.clearance)
+    clear, cand = grid.start_candidates(occ, c, cfg.robot_radius, cfg.clearance)
     P = cfg.pairs_per_world
     X, Y = grid.cell_centres(cfg.grid_size, c)
 

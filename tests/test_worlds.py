@@ -87,6 +87,54 @@ def test_components_finds_the_largest_region():
     assert big.sum() == 50 and big[:, 5:].all()
 
 
+def _components_np(mask):
+    """4-connected components of `mask` by breadth-first search: a list of cell sets."""
+    seen, comps = np.zeros_like(mask), []
+    for a in zip(*np.nonzero(mask)):
+        if seen[a]:
+            continue
+        comp, q = [], deque([a])
+        seen[a] = True
+        while q:
+            y, x = q.popleft()
+            comp.append((y, x))
+            for n in ((y + 1, x), (y - 1, x), (y, x + 1), (y, x - 1)):
+                if 0 <= n[0] < mask.shape[0] and 0 <= n[1] < mask.shape[1] and mask[n] and not seen[n]:
+                    seen[n] = True
+                    q.append(n)
+        comps.append(comp)
+    return comps
+
+
+def test_start_candidates_against_numpy():
+    """The cells a start or goal may take (worlds' pairs, detour starts): the body clearance
+    (centre distance to the nearest occupied centre less half a cell's diagonal) in the
+    largest region the body reaches (clearance >= robot radius + half a cell), kept
+    `clearance` clear. A room behind a 7-cell slot (body clearance 0.33 m in its middle: open
+    at 0.25 + 0.05, shut at 0.25 + 0.1) joins the big room; a closed room does not."""
+    import jax.numpy as jnp
+
+    cell, r, extra = 0.1, 0.25, 0.1
+    occ = np.zeros((40, 40), bool)
+    occ[[0, -1], :] = occ[:, [0, -1]] = True
+    occ[:, 12] = True
+    occ[8:15, 12] = False  # the slot into the room x < 12, y < 27
+    occ[27, :13] = True  # closes the room x < 12, y > 27
+    occ[20, 13:30] = True  # a wall into the big room: cells beside it lose their clearance
+    clear, cand = (np.asarray(a) for a in grid.start_candidates(jnp.asarray(occ), cell, r, extra))
+    iy, ix = np.nonzero(occ)
+    d = np.sqrt((np.arange(40)[:, None, None] - iy) ** 2
+                + (np.arange(40)[None, :, None] - ix) ** 2).min(-1)
+    ref_clear = np.where(occ, 0.0, np.maximum(d * cell - cell * np.sqrt(0.5), 0.0))
+    np.testing.assert_allclose(clear, ref_clear, atol=1e-5)
+    big = max(_components_np(ref_clear >= r + 0.5 * cell), key=len)
+    ref = np.zeros_like(occ)
+    ref[tuple(np.array(big).T)] = True
+    ref &= ref_clear >= r + extra
+    assert ref[:27, :12].any() and not ref[28:, :12].any() and ref[:, 13:].sum() > 100
+    np.testing.assert_array_equal(cand, ref)
+
+
 def test_test_worlds_have_fixed_reachable_start_and_goal(cfg, test_bank):
     assert test_bank.n_worlds == 6
     cell = cfg.cell_size
