@@ -1,6 +1,7 @@
 """Whether two runs trained alike, chunk by chunk: the first chunk of RUN_A's metrics.jsonl
-where a field of RUN_B differs (every field of A's records but the seconds, time_s), or how
-many chunks agree (issue 24, docs/LEVEL3.md section 16: the same seed and code on two hosts).
+where a field of RUN_B differs (every field of A's records but the clock's: time_s and
+val/seconds, a validation's duration), or how many chunks agree (issue 24, docs/LEVEL3.md
+sections 16-18: the same seed and code on two hosts; runs paired up to a change).
 
     python scripts/same_metrics.py RUN_A RUN_B"""
 
@@ -17,11 +18,14 @@ def records(run: str) -> list[dict]:
         return [json.loads(line) for line in f]
 
 
+CLOCK = ("time_s", "val/seconds")
+
+
 def first_difference(a: list[dict], b: list[dict]):
     """(chunk index, env steps, differing fields) of the first record that differs, else None
     when the shorter run's every record agrees."""
     for i, (x, y) in enumerate(zip(a, b)):
-        diff = [k for k in x if k != "time_s" and x[k] != y.get(k)]
+        diff = [k for k in x if k not in CLOCK and x[k] != y.get(k)]
         if diff:
             return i, x.get("env_steps"), diff
     return None
