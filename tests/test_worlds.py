@@ -21,20 +21,23 @@ def _clearance_np(occ, cell):
     return out
 
 
-def _reachable(trav, a, b):
-    seen = np.zeros_like(trav)
+def _component(mask, a):
+    """The cells 4-connected to `a` within `mask`, by breadth-first search."""
+    seen = np.zeros(mask.shape, bool)
     q = deque([a])
     seen[a] = True
     while q:
         y, x = q.popleft()
-        if (y, x) == b:
-            return True
         for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
             n = (y + dy, x + dx)
-            if 0 <= n[0] < trav.shape[0] and 0 <= n[1] < trav.shape[1] and trav[n] and not seen[n]:
+            if 0 <= n[0] < mask.shape[0] and 0 <= n[1] < mask.shape[1] and mask[n] and not seen[n]:
                 seen[n] = True
                 q.append(n)
-    return False
+    return seen
+
+
+def _reachable(trav, a, b):
+    return bool(_component(trav, a)[b])
 
 
 def test_six_levels_with_rising_difficulty():
@@ -87,23 +90,14 @@ def test_components_finds_the_largest_region():
     assert big.sum() == 50 and big[:, 5:].all()
 
 
-def _components_np(mask):
-    """4-connected components of `mask` by breadth-first search: a list of cell sets."""
-    seen, comps = np.zeros_like(mask), []
-    for a in zip(*np.nonzero(mask)):
-        if seen[a]:
-            continue
-        comp, q = [], deque([a])
-        seen[a] = True
-        while q:
-            y, x = q.popleft()
-            comp.append((y, x))
-            for n in ((y + 1, x), (y - 1, x), (y, x + 1), (y, x - 1)):
-                if 0 <= n[0] < mask.shape[0] and 0 <= n[1] < mask.shape[1] and mask[n] and not seen[n]:
-                    seen[n] = True
-                    q.append(n)
-        comps.append(comp)
-    return comps
+def _largest_component_np(mask):
+    """The largest 4-connected region of `mask` (components by breadth-first search)."""
+    left, best = mask.copy(), np.zeros(mask.shape, bool)
+    while left.any():
+        comp = _component(mask, tuple(np.argwhere(left)[0]))
+        left &= ~comp
+        best = comp if comp.sum() > best.sum() else best
+    return best
 
 
 def test_start_candidates_against_numpy():
@@ -127,10 +121,7 @@ def test_start_candidates_against_numpy():
                 + (np.arange(40)[None, :, None] - ix) ** 2).min(-1)
     ref_clear = np.where(occ, 0.0, np.maximum(d * cell - cell * np.sqrt(0.5), 0.0))
     np.testing.assert_allclose(clear, ref_clear, atol=1e-5)
-    big = max(_components_np(ref_clear >= r + 0.5 * cell), key=len)
-    ref = np.zeros_like(occ)
-    ref[tuple(np.array(big).T)] = True
-    ref &= ref_clear >= r + extra
+    ref = _largest_component_np(ref_clear >= r + 0.5 * cell) & (ref_clear >= r + extra)
     assert ref[:27, :12].any() and not ref[28:, :12].any() and ref[:, 13:].sum() > 100
     np.testing.assert_array_equal(cand, ref)
 
