@@ -87,6 +87,14 @@ class EnvConfig:
     detour_share: float = 0.0
     detour_levels: Tuple[int, ...] = (4, 5, 6)
     detour_ratio: float = 1.5
+    # (ours, issue 24) Serpentine worlds (envs/worlds.py): in the levels listed (1-based) this
+    # share of the worlds replaces the level's walls by two parallel walls across the arena,
+    # each with one gap, the gaps at opposite ends, so that the way from the first corridor to
+    # the third runs the whole length of the middle one (T4's narrow passages, 51 m of path
+    # for 20 m of straight line). The levels' walls have two gaps at most a half-arena apart,
+    # which asks for no such detour. 0 = off, the levels as drawn.
+    serpentine_share: float = 0.0
+    serpentine_levels: Tuple[int, ...] = (6,)
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
     # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,
@@ -227,6 +235,10 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.detour_ratio >= 1, "detour_ratio", "must be >= 1 (path over straight line)")
     need(len(cfg.detour_levels) >= 1 and all(isinstance(x, int) and 1 <= x <= 6 for x in cfg.detour_levels),
          "detour_levels", "must list levels among 1-6")
+    need(0 <= cfg.serpentine_share <= 1, "serpentine_share", "must lie in [0, 1] (0: off)")
+    need(len(cfg.serpentine_levels) >= 1
+         and all(isinstance(x, int) and 1 <= x <= 6 for x in cfg.serpentine_levels),
+         "serpentine_levels", "must list levels among 1-6")
     need(cfg.detour_share == 0 or cfg.progress_path, "detour_share",
          "detour pairs are chosen on the pairs' path fields: set env.progress_path=true")
     for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7",

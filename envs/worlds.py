@@ -93,8 +93,36 @@ def _active(key, m, lo_hi):
     return (jnp.arange(m) < n).astype(jnp.float32)
 
 
-def _layout(key, spec: LevelSpec, cfg: EnvConfig):
-    """Random shapes of one world: boxes, discs, carved gaps, blockers, and anchor pairs."""
+SERPENTINE_END = (1.5, 4.0)  # m from the arena's edge: where a serpentine wall's gap is centred
+
+
+def _serpentine(key, cfg: EnvConfig, share: float):
+    """Two parallel walls across the arena, one gap each at opposite ends (ours, issue 24):
+    (walls (2, 6), gaps to carve (2, 6), whether this world is one; the rows' last column is
+    their active flag). Drawn from its own key, so the level's other shapes stay as they are."""
+    S = cfg.arena_size
+    k_on, k_vert, k_pos, k_end, k_at, k_w = jax.random.split(key, 6)
+    on = jax.random.bernoulli(k_on, share)
+    vertical = jax.random.bernoulli(k_vert)
+    pos = S * jnp.array([1.0, 2.0]) / 3 + _u(k_pos, (2,), -1.0, 1.0)
+    # The first wall's gap at either end, the second's at the other.
+    far_end = jnp.logical_xor(jax.random.bernoulli(k_end), jnp.array([False, True]))
+    at = _u(k_at, (2,), *SERPENTINE_END)
+    g = jnp.where(far_end, S - at, at)
+    gw = _u(k_w, (2,), 0.4, 0.6)  # gap half-width: 0.8-1.2 m openings, as the levels' walls
+    ang = jnp.where(vertical, np.pi / 2, 0.0)
+    along = lambda a, p: jnp.where(vertical, jnp.stack([p, a], -1), jnp.stack([a, p], -1))  # noqa: E731
+    ones, flag = jnp.ones((2,)), jnp.full((2,), on, jnp.float32)
+    walls = jnp.concatenate([along(ones * S / 2, pos), jnp.stack(
+        [ones * S / 2, ones * WALL_HALF, ones * ang, flag], -1)], -1)
+    gaps = jnp.concatenate([along(g, pos), jnp.stack(
+        [gw, ones * 3 * WALL_HALF, ones * ang, flag], -1)], -1)
+    return walls, gaps, on
+
+
+def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0):
+    """Random shapes of one world: boxes, discs, carved gaps, blockers, and anchor pairs; with
+    `serpentine` > 0, that share of worlds has two serpentine walls instead of the level's."""
     S = cfg.arena_size
     ks = iter(jax.random.split(key, 32))
     nb, nd = spec.boxes[1], spec.discs[1]
@@ -151,6 +179,11 @@ def _layout(key, spec: LevelSpec, cfg: EnvConfig):
     starts = tc + u * (depth / 2 + _u(next(ks), (nt,), 1.5, 3.0))[:, None]
     goals = tc - u * (depth / 2 + _u(next(ks), (nt,), 1.0, 2.0))[:, None]
     anchors = jnp.concatenate([starts, goals], -1)
+    if serpentine > 0:  # statically off otherwise: the levels' worlds stay bit for bit
+        s_walls, s_gaps, on = _serpentine(jax.random.fold_in(key, 0x5E4), cfg, serpentine)
+        keep = lambda rows: rows.at[:, -1].multiply(1.0 - on)  # noqa: E731
+        walls, carve, blockers = keep(walls), keep(carve), keep(blockers)
+        walls, carve = jnp.concatenate([walls, s_walls]), jnp.concatenate([carve, s_gaps])
     solid = jnp.concatenate([boxes, walls, traps], 0)
     return solid, discs, carve, blockers, anchors, _active(next(ks), cfg.n_dynamic, spec.dynamic)
 
@@ -244,10 +277,11 @@ def _level_fn(level: int, cfg: EnvConfig):
     """The compiled generator of one level (compiled once per level and config)."""
     spec = LEVELS[level]
     dist = tuple(cfg.goal_distance) if cfg.goal_distance[1] > 0 else spec.pair_dist
+    serp = cfg.serpentine_share if level + 1 in cfg.serpentine_levels else 0.0
 
     def one(k):
         k1, k2 = jax.random.split(k)
-        solid, discs, carve, blockers, anchors, dyn = _layout(k1, spec, cfg)
+        solid, discs, carve, blockers, anchors, dyn = _layout(k1, spec, cfg, serp)
         occ = rasterise(cfg, solid, discs, carve, blockers)
         w = finish_world(k2, cfg, occ, anchors, dist)
         w["n_dynamic"] = dyn.sum().astype(jnp.int32)

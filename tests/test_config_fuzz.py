@@ -71,6 +71,7 @@ OUT_OF_RANGE = {
     # detour_share 0.5: the pairs' path fields are off in BASE
     "env.detour_share": ["-0.1", "1.5", "0.5"], "env.detour_ratio": ["0.9"],
     "env.detour_levels": ["", "0", "7", "3,9"],
+    "env.serpentine_share": ["-0.1", "1.5"], "env.serpentine_levels": ["", "0", "7", "6,9"],
 }
 NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",

@@ -242,3 +242,106 @@ def test_test_worlds_moving_discs_start_where_they_did(test_bank):
     spawn = np.asarray(test_bank.spawn)
     np.testing.assert_allclose(spawn[4, :6], t5, atol=1e-4)
     np.testing.assert_allclose(spawn[5, :6], t6, atol=1e-4)
+
+
+def _serpentine_walls_np(occ, cell):
+    """The serpentine walls NumPy finds in an occupancy grid: [(axis, line index, the free
+    runs of that line as (first cell, end cell))], for lines across the arena at least 80 %
+    occupied inside the border (axis 0: a row, a horizontal wall); one line per wall."""
+    occ = np.asarray(occ, bool)
+    b = max(1, int(round(0.2 / cell)))  # the border wall's cells
+    out = []
+    for axis, grid_ in ((0, occ), (1, occ.T)):
+        inner = grid_[:, b:-b]
+        full = np.nonzero(inner.mean(1) >= 0.8)[0]
+        full = full[(full >= b) & (full < grid_.shape[0] - b)]
+        groups = np.split(full, np.nonzero(np.diff(full) > 1)[0] + 1) if len(full) else []
+        for grp in groups:
+            line = inner[grp[len(grp) // 2]]
+            edges = np.diff(np.concatenate([[1], line.astype(int), [1]]))
+            runs = list(zip(np.nonzero(edges == -1)[0] + b, np.nonzero(edges == 1)[0] + b))
+            out.append((axis, int(grp[len(grp) // 2]), runs))
+    return out
+
+
+def _serpentine_worlds(cfg_s, level, n, key=0):
+    import jax
+
+    from envs.worlds import generate_level
+
+    return generate_level(jax.random.PRNGKey(key), level, cfg_s, n)
+
+
+def test_serpentine_worlds_against_numpy(cfg):
+    """env.serpentine_share = 1: every world of the level has two walls across the arena, each
+    with a single 0.8-1.2 m gap centred 1.5-4 m from an edge, the two gaps at opposite ends, so
+    that the free path from the first corridor to the third (NumPy BFS on the body's cells)
+    runs the length of the middle one although the walls lie at most 8.7 m apart."""
+    from envs.worlds import SERPENTINE_END
+
+    c, S = cfg.cell_size, cfg.arena_size
+    cfg_s = cfg.replace(serpentine_share=1.0, serpentine_levels=(6,))
+    part = _serpentine_worlds(cfg_s, 5, 4)
+    for w in range(4):
+        occ = np.asarray(part["occ"][w], bool)
+        walls = _serpentine_walls_np(occ, c)
+        assert len(walls) == 2 and walls[0][0] == walls[1][0], f"world {w}: {walls}"
+        ends = []
+        for _, _, runs in walls:
+            assert len(runs) == 1, f"world {w}: one gap a wall, got {runs}"
+            a, e = runs[0]
+            assert 0.8 - 2 * c <= (e - a) * c <= 1.2 + 2 * c
+            centre = (a + e) / 2 * c
+            assert min(centre, S - centre) <= SERPENTINE_END[1] + c
+            assert min(centre, S - centre) >= SERPENTINE_END[0] - c
+            ends.append(centre > S / 2)
+        assert ends[0] != ends[1], f"world {w}: both gaps at one end"
+        # The body's cells; the corridors beyond the two walls; the path between them.
+        axis, lines = walls[0][0], sorted(wl[1] for wl in walls)
+        assert (lines[1] - lines[0]) * c <= S / 3 + 2.0 + c
+        trav = grid_body_free = np.asarray(grid.body_clearance(occ, c)) > cfg.robot_radius
+        if axis == 1:
+            trav = grid_body_free.T
+        mid = trav.shape[1] // 2
+        a = (lines[0] - 12, mid)
+        while not trav[a]:  # a free cell of the first corridor (boxes may cover the middle)
+            a = (a[0], a[1] + 1)
+        dist = _bfs_steps(trav, a)
+        beyond = dist[lines[1] + 4:]
+        reach = beyond[beyond >= 0]
+        if reach.size:  # boxes may close a gap: then the far corridor is not reached at all
+            assert reach.min() * c >= S - 2 * SERPENTINE_END[1] - 2.0, (w, reach.min() * c)
+
+
+def _bfs_steps(mask, a):
+    """4-connected steps from `a` to every cell of `mask` (-1: unreached)."""
+    dist = np.full(mask.shape, -1)
+    dist[a] = 0
+    q = deque([a])
+    while q:
+        y, x = q.popleft()
+        for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (y + dy, x + dx)
+            if 0 <= n[0] < mask.shape[0] and 0 <= n[1] < mask.shape[1] and mask[n] and dist[n] < 0:
+                dist[n] = dist[y, x] + 1
+                q.append(n)
+    return dist
+
+
+def test_serpentine_share_leaves_other_worlds_and_levels_as_they_were(cfg):
+    """With env.serpentine_share = 0.5 in level 6, each world is either the world the level
+    draws without the option, array for array, or a serpentine one (two walls, one gap each,
+    as NumPy finds them); both occur. A level not listed is unchanged bit for bit."""
+    n = 8
+    plain = _serpentine_worlds(cfg, 5, n)
+    half = _serpentine_worlds(cfg.replace(serpentine_share=0.5, serpentine_levels=(6,)), 5, n)
+    same = [all(np.array_equal(np.asarray(plain[k][w]), np.asarray(half[k][w])) for k in plain)
+            for w in range(n)]
+    for w in range(n):
+        if not same[w]:
+            walls = _serpentine_walls_np(half["occ"][w], cfg.cell_size)
+            assert len(walls) == 2 and all(len(r) == 1 for _, _, r in walls), (w, walls)
+    assert 0 < sum(same) < n, same
+    other = _serpentine_worlds(cfg.replace(serpentine_share=1.0, serpentine_levels=(6,)), 2, 2)
+    base = _serpentine_worlds(cfg, 2, 2)
+    assert all(np.array_equal(np.asarray(base[k]), np.asarray(other[k])) for k in base)
