@@ -41,3 +41,25 @@ def test_rows_and_flips_of_both_actors(tmp_path):
 def test_a_run_without_the_average_has_one_table(tmp_path):
     out = table(tmp_path, [rec(3200, [0] * 6), rec(6400, [0.5] * 6)])
     assert "run's policy: 2 validations, 6 world flips" in out and "live" not in out, out
+
+
+def test_steps_limit_and_mean_row(tmp_path):
+    """--steps keeps the validations at or before that many env steps (runs of different
+    lengths compared at equal env steps); the mean row averages what is shown."""
+    recs = [rec(3200, [1, 0, 0, 0, 0, 0]), rec(6400, [0, 0, 0, 0, 0, 0]),
+            rec(9600, [1, 1, 1, 1, 1, 1])]
+    with open(tmp_path / "metrics.jsonl", "w") as f:
+        for r in recs:
+            f.write(json.dumps(r) + "\n")
+    run = lambda *a: subprocess.run(  # noqa: E731
+        [sys.executable, os.path.join(ROOT, "scripts", "val_table.py"), str(tmp_path), *a],
+        capture_output=True, text=True)
+    out = run("--steps", "6400").stdout
+    assert "2 validations up to 6,400 env steps, 1 world flips" in out, out
+    assert "9,600" not in out
+    mean = [ln.split() for ln in out.splitlines() if ln.strip().startswith("mean")]
+    assert mean == [["mean", "0.50", "0.08", "0.50", "0.00", "0.00", "0.00", "0.00", "0.00"]], out
+    full = [ln.split() for ln in run().stdout.splitlines() if ln.strip().startswith("mean")]
+    assert full[0][2] == f"{(1 / 6 + 1) / 3:.2f}" and full[0][3] == "0.67", full
+    bad = run("--steps", "0")
+    assert bad.returncode == 2 and "--steps: must be a positive" in bad.stderr
