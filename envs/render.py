@@ -229,7 +229,11 @@ def main(argv=None):
     ap.add_argument("--worlds", type=int, default=64, help="with --pair-distances: worlds a level")
     ap.add_argument("--out", default=None, help="PNG path (default: level<N>.png / test<N>.png)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--serpentine", action="store_true",
+                    help="with --level: a serpentine world of that level (env.serpentine_share=1)")
     a = ap.parse_args(argv)
+    if a.serpentine and not a.level:
+        ap.error("--serpentine draws a training level's world: give --level N")
     if a.pair_distances:
         out, stats, tests = pair_distances(a.pair_distances, a.worlds, a.seed)
         for r in stats:
@@ -247,7 +251,12 @@ def main(argv=None):
         print(overview(paths, os.path.join(a.all, "overview.png")))
         return 0
     kind, i = ("level", a.level) if a.level else ("test", a.test)
-    print(render(kind, i, a.out or f"{kind}{i}.png", a.seed))
+    cfg = None
+    if a.serpentine:
+        from envs.config import EnvConfig
+
+        cfg = EnvConfig(serpentine_share=1.0, serpentine_levels=(a.level,))
+    print(render(kind, i, a.out or f"{kind}{i}.png", a.seed, cfg))
     return 0
 
 
