@@ -44,10 +44,12 @@ def demonstrator_runs(cfg, bank, env, world, keys, max_steps):
             keep = lambda a, b: jnp.where(  # noqa: E731
                 ended.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
             st = jax.tree.map(keep, st, nx)
-            return (st, ended | new, ok), (st.pipeline_state.robot.pos, ended)
+            r = st.pipeline_state.robot
+            return (st, ended | new, ok), (jnp.stack([r.x, r.y], -1), ended)
 
         n = keys.shape[0]
-        start = st.pipeline_state.robot.pos
+        r0 = st.pipeline_state.robot  # Robot.pos stacks x and y first: (2, n) when batched
+        start = jnp.stack([r0.x, r0.y], -1)
         (_, _, ok), (pos, ended) = jax.lax.scan(
             body, (st, jnp.zeros(n, bool), jnp.zeros(n, bool)), None, length=max_steps)
         return start, pos, ended, ok

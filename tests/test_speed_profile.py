@@ -32,3 +32,28 @@ def test_profile_of_a_drive_and_a_stop(cfg):
     near = np.stack([x, np.full_like(x, 0.2 + cfg.robot_radius + 0.5)], 1)
     q = speed_profile.profile([near], field, cfg)
     assert q["by_room"][1]["share"] == 1.0, q["by_room"]  # 0.3-0.6 m
+
+
+def test_demonstrator_trajectories_start_at_the_start_and_keep_the_speed_limit(cfg):
+    """The demonstrator's runs on test world T1: one (steps + 1, 2) trajectory a run, from the
+    world's start, no step longer than v_max x dt (a batched Robot.pos is (2, n): taken as
+    (n, 2) the rows would mix runs and jump)."""
+    import jax
+
+    from envs import path_field
+    from envs.nav_env import NavEnv
+    from envs.test_worlds import build_test_bank
+
+    c = cfg.replace(progress_path=True)
+    bank = build_test_bank(c)
+    bank = bank.replace(goal_path=path_field.bank_fields(bank, c))
+    env = NavEnv(c, bank, episode_steps=40)
+    trajs, ok = speed_profile.demonstrator_runs(c, bank, env, 0, jax.random.split(
+        jax.random.PRNGKey(0), 3), 40)
+    assert len(trajs) == 3 and ok.shape == (3,)
+    start = np.asarray(bank.pairs[0, 0, :2])
+    for t in trajs:
+        assert t.shape == (41, 2), t.shape  # no run ends within 40 steps of a 23 m goal
+        assert np.allclose(t[0], start)
+        step = np.linalg.norm(np.diff(t, axis=0), axis=1)
+        assert step.max() <= c.v_max * c.dt + 1e-5 and step.sum() > 1.0
