@@ -56,6 +56,8 @@ def policy_config(agent_cfg, env_cfg, source: dict | None = None) -> dict:
                goal_dist_scale=float(e.goal_dist_scale),
                goal_dist_clip=float(e.goal_dist_clip), n_beams=int(e.n_beams),
                lidar_features=str(e.lidar_features), obs_last_action=bool(e.obs_last_action),
+               obs_progress_memory=bool(e.obs_progress_memory),
+               progress_memory_steps=int(e.progress_memory_steps),
                trained_dtype=str(a.compute_dtype), source=dict(source or {}))
     if arch == "transformer":
         cfg.update(embed=int(a.embed), heads=int(a.heads), enc_layers=int(a.enc_layers),

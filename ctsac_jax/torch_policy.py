@@ -16,6 +16,9 @@ The state is built exactly as the simulator builds it (envs/nav_env.py, envs/lid
   [segment minima / max_range (d values, direction-aware segments of eq. 1, or uniform),
    (lidar_features "min+mean": the segment means / max_range, d more),
    v / v_max, w / w_max, min(d_goal, goal_dist_clip) / goal_dist_scale, angle to goal / pi,
+   (obs_progress_memory: min(d_goal - d_best, goal_dist_clip) / goal_dist_scale and
+    min(steps since d_best last fell, progress_memory_steps) / progress_memory_steps, d_best
+    the least goal distance since reset(); step() updates them, one call a control period),
    (obs_last_action: the policy's own last action in [-1, 1]^2, (-1, 0) after reset())]
 (files exported before goal_dist_clip existed clip at 3 * goal_dist_scale, as their simulator did)
 and the policy reads the robot's last T states of the current goal (padding before the first).
@@ -295,11 +298,14 @@ class ScanPolicy(nn.Module):
             raise ValueError(f"unknown lidar_features {features!r} (known: min, min+mean)")
         self.with_mean: bool = features == "min+mean"
         self.with_last_action: bool = bool(cfg.get("obs_last_action", False))
-        want = d * (2 if self.with_mean else 1) + 4 + (2 if self.with_last_action else 0)
+        self.with_memory: bool = bool(cfg.get("obs_progress_memory", False))
+        self.memory_steps: int = int(cfg.get("progress_memory_steps", 500))
+        want = (d * (2 if self.with_mean else 1) + 4 + (2 if self.with_memory else 0)
+                + (2 if self.with_last_action else 0))
         if cfg["obs_dim"] != want:
             raise ValueError(f"obs_dim {cfg['obs_dim']} != {want} (n_segments {d}, "
-                             f"lidar_features {features}, obs_last_action "
-                             f"{self.with_last_action})")
+                             f"lidar_features {features}, obs_progress_memory "
+                             f"{self.with_memory}, obs_last_action {self.with_last_action})")
         self.n_segments, self.history, self.obs_dim = d, T, want
         self.max_range, self.v_max, self.w_max = (float(cfg["max_range"]), float(cfg["v_max"]),
                                                   float(cfg["w_max"]))
@@ -321,6 +327,12 @@ class ScanPolicy(nn.Module):
         self.register_buffer("hist_len", torch.zeros((), dtype=torch.long), persistent=False)
         # the simulator's act_buf at an episode start: the stopped command
         self.register_buffer("last_action", torch.tensor([-1.0, 0.0]), persistent=False)
+        # the progress memory (NavState.d_best, since_best); d_best < 0: none since reset()
+        self.register_buffer("d_best", torch.tensor(-1.0), persistent=False)
+        self.register_buffer("since_best", torch.zeros((), dtype=torch.long), persistent=False)
+        self.register_buffer("inv_memory_steps",
+                             torch.tensor(float(np.float32(1.0) / np.float32(self.memory_steps))),
+                             persistent=False)
 
     def forward(self, obs_seq: Tensor, seg: Tensor) -> Tuple[Tensor, Tensor]:
         return self.actor(obs_seq, seg)
@@ -330,6 +342,22 @@ class ScanPolicy(nn.Module):
         self.hist_obs.zero_()
         self.hist_len.zero_()
         self.last_action.copy_(torch.tensor([-1.0, 0.0]))
+        self.d_best.fill_(-1.0)
+        self.since_best.zero_()
+
+    @torch.jit.export
+    def remember(self, goal_dist: float):
+        """The progress memory after one control period (NavEnv.step_with): the least goal
+        distance since reset() and the periods since it last fell."""
+        d = torch.tensor(goal_dist, dtype=torch.float32, device=self.d_best.device)
+        if bool(self.d_best < 0):
+            self.d_best.copy_(d)
+            self.since_best.zero_()
+        elif bool(d < self.d_best):
+            self.d_best.copy_(d)
+            self.since_best.zero_()
+        else:
+            self.since_best.add_(1)
 
     @torch.jit.export
     def segment_of(self, angles: Tensor) -> Tensor:
@@ -361,6 +389,13 @@ class ScanPolicy(nn.Module):
         tail = torch.tensor([v_c, w_c, goal_dist, ang], dtype=torch.float32, device=r.device)
         tail = torch.cat([tail[:2], torch.clamp(tail[2:3], max=self.goal_dist_clip),
                           tail[3:]]) * self.inv_tail
+        if self.with_memory:  # envs.nav_env.progress_memory
+            d = torch.tensor(goal_dist, dtype=torch.float32, device=r.device)
+            best = torch.where(self.d_best < 0, d, self.d_best.to(d.dtype))
+            back = torch.clamp(torch.clamp(d - best, max=self.goal_dist_clip)
+                               * self.inv_tail[2], min=0.0)
+            since = torch.clamp(self.since_best, max=self.memory_steps).to(torch.float32)
+            tail = torch.cat([tail, torch.stack([back, since * self.inv_memory_steps])])
         if self.with_last_action:
             tail = torch.cat([tail, self.last_action.to(tail.dtype)])
         return torch.cat([lidar, tail])
@@ -390,6 +425,8 @@ class ScanPolicy(nn.Module):
     @torch.jit.export
     def step(self, ranges: Tensor, angles: Tensor, v: float, w: float, goal_dist: float,
              goal_angle: float, deterministic: bool = True) -> Tensor:
+        if self.with_memory:
+            self.remember(goal_dist)
         self.push(self.state(ranges, angles, v, w, goal_dist, goal_angle))
         obs, seg = self.window()
         mu, log_std = self.actor(obs, seg)

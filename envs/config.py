@@ -52,6 +52,14 @@ class EnvConfig:
     # (ours) the last commanded action, as the policy output it, at the end of the observation:
     # under an action delay the command the robot is about to execute is not yet in v and w.
     obs_last_action: bool = False
+    # (ours) Memory of progress, two values after the goal angle: how far the robot now is
+    # beyond the closest it has come to the goal in this episode, min(d - d_best,
+    # goal_dist_clip) / goal_dist_scale, and the steps since that closest approach last
+    # improved, / progress_memory_steps, clipped at 1 (what a Bug algorithm keeps). Without
+    # it a policy on a long detour (T4: a wall whose gap is beyond the LiDAR's range) cannot
+    # tell following the wall away from the goal from turning back and forth (LEVEL3 19-20).
+    obs_progress_memory: bool = False
+    progress_memory_steps: int = 500
 
     # Goal and episode.
     goal_radius: float = 0.4  # SPEC: 0.35-0.45 m
@@ -152,8 +160,8 @@ class EnvConfig:
     @property
     def feature_size(self) -> int:
         """The observation computed from a scan and the pose: LiDAR, v, w, goal distance and
-        angle (what an observation delay holds back)."""
-        return self.lidar_size + 4
+        angle, the progress memory if asked (what an observation delay holds back)."""
+        return self.lidar_size + 4 + (2 if self.obs_progress_memory else 0)
 
     @property
     def obs_size(self) -> int:
@@ -247,6 +255,8 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.wander_delta >= 0, "wander_delta", "must be >= 0")
     need(cfg.wander_stride >= 1, "wander_stride", "must be >= 1")
     need(cfg.wander_window >= 1, "wander_window", "must be >= 1")
+    need(isinstance(cfg.progress_memory_steps, int) and cfg.progress_memory_steps >= 1,
+         "progress_memory_steps", "must be an integer >= 1")
     need(cfg.wander_min_age >= 0, "wander_min_age", "must be >= 0")
     need(0 <= cfg.n_dynamic <= cfg.pairs_per_world, "n_dynamic",
          "must lie in [0, pairs_per_world] (discs start at distinct spawn points)")

@@ -8,6 +8,9 @@ Observation (size d + 4), the normalisation the exported policy must repeat on r
   [segment minima / max_range (d values, in segment order of envs.lidar),
    (env.lidar_features="min+mean": then the segment means / max_range, d more),
    v / v_max, w / w_max, min(d_goal, goal_dist_clip) / goal_dist_scale, angle to goal / pi,
+   (env.obs_progress_memory: then min(d_goal - d_best, goal_dist_clip) / goal_dist_scale and
+   min(steps since d_best last fell, progress_memory_steps) / progress_memory_steps, d_best the
+   least goal distance of the episode so far, the start's included),
    (env.obs_last_action: then the last action the policy output, in [-1, 1]^2, (-1, 0) at
    an episode's start: the stopped command)]
 The angle to the goal is in the robot frame, counter-clockwise positive, in [-1, 1). An
@@ -117,9 +120,19 @@ class NavState:
     lag_tau: jax.Array
     slip: jax.Array
     min_range: jax.Array  # clean minimum range of the last scan, m
+    d_best: jax.Array  # least goal distance of this episode so far, m (progress memory)
+    since_best: jax.Array  # int32 steps since d_best last fell
     ep_return: jax.Array
     path_len: jax.Array
     key: jax.Array
+
+
+def progress_memory(cfg: EnvConfig, dist, d_best, since_best):
+    """env.obs_progress_memory's two values: the retreat from the closest approach to the goal
+    and the time since it, both in [0, 1]."""
+    back = jnp.minimum(dist - d_best, cfg.goal_dist_clip) / cfg.goal_dist_scale
+    n = cfg.progress_memory_steps
+    return jnp.stack([jnp.maximum(back, 0.0), jnp.minimum(since_best, n).astype(jnp.float32) / n])
 
 
 def _active_discs(s: NavState):
@@ -214,6 +227,7 @@ class NavEnv(_BraxEnv):
             noise_std=u(ks[12], cfg.range_noise_std), dropout=u(ks[14], cfg.beam_dropout),
             lag_tau=u(ks[13], cfg.velocity_lag), slip=u(ks[15], cfg.slip),
             min_range=jnp.full((), cfg.max_range), ep_return=jnp.zeros(()),
+            d_best=jnp.linalg.norm(goal - start), since_best=jnp.zeros((), jnp.int32),
             path_len=jnp.zeros(()), key=jax.random.fold_in(key, 7))
 
     def _scan(self, bank: WorldBank, s: NavState, key):
@@ -245,6 +259,8 @@ class NavEnv(_BraxEnv):
         tail = jnp.stack([s.robot.v / cfg.v_max, s.robot.w / cfg.w_max,
                           jnp.minimum(dist, cfg.goal_dist_clip) / cfg.goal_dist_scale,
                           angle / jnp.pi])
+        if cfg.obs_progress_memory:
+            tail = jnp.concatenate([tail, progress_memory(cfg, dist, s.d_best, s.since_best)])
         return jnp.concatenate([segs, tail])
 
     def _observe_new(self, bank, s: NavState, key):
@@ -333,7 +349,10 @@ class NavEnv(_BraxEnv):
         hist, hist_t, hist_n = reward_mod.wander_store(s.hist, s.hist_t, s.hist_n, rb.pos, t,
                                                        cfg.wander_stride)
 
+        closer = d_goal < s.d_best
         moved = driven.replace(t=t, dyn_pos=dyn_pos, dyn_vel=dyn_vel, hist=hist,
+                               d_best=jnp.minimum(d_goal, s.d_best),
+                               since_best=jnp.where(closer, 0, s.since_best + 1),
                                hist_t=hist_t, hist_n=hist_n, act_buf=act_buf, key=key,
                                path_len=s.path_len + jnp.linalg.norm(rb.pos - s.robot.pos))
         if auto_reset:

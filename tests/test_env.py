@@ -214,6 +214,51 @@ def test_last_action_in_the_observation_is_not_delayed(cfg, bank):
     np.testing.assert_array_equal(np.asarray(st.obs[-2:]), [-1.0, 0.0])
 
 
+def test_progress_memory_against_numpy(cfg, bank):
+    """env.obs_progress_memory: after the goal angle, the retreat from the episode's closest
+    approach to the goal and the steps since it fell, recomputed in NumPy from the robot's
+    positions; driving away from the goal raises both, a new episode starts at (0, 0)."""
+    c = cfg.replace(obs_progress_memory=True, progress_memory_steps=7, obs_delay=(0, 0),
+                    action_delay=(0, 0), range_noise_std=(0.0, 0.0), beam_dropout=(0.0, 0.0))
+    env = NavEnv(c, bank, episode_steps=1000)
+    assert env.observation_size == c.n_segments + 6
+    step = jax.jit(lambda s, a: env.step_with(bank, s, a, auto_reset=False))
+    st = env.reset(jax.random.PRNGKey(5))
+    np.testing.assert_array_equal(np.asarray(st.obs[-2:]), [0.0, 0.0])
+    goal = np.asarray(st.pipeline_state.goal, np.float64)
+    pos = lambda st: np.array([float(st.pipeline_state.robot.x),  # noqa: E731
+                               float(st.pipeline_state.robot.y)])
+    best, since = np.linalg.norm(goal - pos(st)), 0
+    rng = np.random.default_rng(0)
+    seen_back, seen_since = 0.0, 0.0
+    for i in range(40):
+        st = step(st, jnp.asarray(rng.uniform(-1, 1, 2), jnp.float32))
+        if float(st.done):
+            break
+        d = np.linalg.norm(goal - pos(st))
+        since = 0 if d < best else since + 1
+        best = min(best, d)
+        want = [min(d - best, c.goal_dist_clip) / c.goal_dist_scale,
+                min(since, c.progress_memory_steps) / c.progress_memory_steps]
+        np.testing.assert_allclose(np.asarray(st.obs[-2:]), want, atol=2e-6)
+        seen_back, seen_since = max(seen_back, want[0]), max(seen_since, want[1])
+    assert i >= 20 and seen_back > 0.005 and seen_since == 1.0  # both moved, the clip reached
+    ended = st.replace(pipeline_state=st.pipeline_state.replace(t=jnp.int32(999)))
+    st = jax.jit(lambda s, a: env.step_with(bank, s, a))(ended, jnp.array([0.5, 0.5]))
+    assert float(st.done) == 1
+    np.testing.assert_array_equal(np.asarray(st.obs[-2:]), [0.0, 0.0])
+    # held back with the rest of the features under an observation delay
+    cd = c.replace(obs_delay=(2, 2))
+    envd = NavEnv(cd, bank, episode_steps=1000)
+    std = envd.reset(jax.random.PRNGKey(5))
+    stepd = jax.jit(lambda s, a: envd.step_with(bank, s, a, auto_reset=False))
+    newest = []
+    for a in ([-1.0, 1.0], [0.5, -1.0], [1.0, 0.3]):
+        std = stepd(std, jnp.asarray(a))
+        newest.append(np.asarray(std.pipeline_state.obs_buf[0]))
+    np.testing.assert_array_equal(np.asarray(std.obs), newest[0])
+
+
 def test_min_and_mean_features(cfg, bank):
     """env.lidar_features="min+mean": the d segment minima, then the d segment means of the
     same scan (normalised by max_range), then the usual tail."""

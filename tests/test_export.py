@@ -387,6 +387,41 @@ def test_state_with_segment_means_and_the_last_action_matches_the_environment():
     np.testing.assert_array_equal(starts, np.tile([-1.0, 0.0], (len(starts), 1)))
 
 
+def test_state_with_the_progress_memory_matches_the_environment():
+    """env.obs_progress_memory: the exported module, told each period's goal distance
+    (remember(), as step() does), holds the simulator's closest approach and the periods
+    since it, and its state ends as the observation does; reset() starts them again."""
+    cfg, rec = simulate(EnvConfig(worlds_per_level=1, pairs_per_world=8,
+                                  obs_progress_memory=True, progress_memory_steps=9,
+                                  **NO_REALISM))
+    d = cfg.n_segments
+    assert cfg.obs_size == d + 6
+    pol = ex.build_torch_policy_from_jax(*_mlp_for(cfg), cfg)
+    angles = lidar.beam_angles(cfg.n_beams)
+    N, S = rec["first"].shape
+    for n in range(N):
+        for t in range(S):
+            if t == 0 or rec["first"][n, t]:
+                pol.reset()
+            goal = goal_in_robot_frame(rec, n, t)
+            pol.module.remember(float(np.hypot(*goal)))
+            s = pol.state_vector(rec["ranges"][n, t], angles, rec["v"][n, t], rec["w"][n, t],
+                                 goal=goal)
+            np.testing.assert_array_equal(s[:d], rec["obs"][n, t, :d])
+            np.testing.assert_allclose(s[d:], rec["obs"][n, t, d:], atol=2e-6, rtol=0)
+    mem = rec["obs"][..., -2:]
+    assert (mem[..., 0] > 0.01).any() and (mem[..., 1] == 1.0).any()  # both moved, clipped
+    np.testing.assert_array_equal(mem[rec["first"]], 0.0)
+    # act() (the TorchScript step) keeps the memory itself: 1 m farther than the best, 1 period
+    pol.reset()
+    r = np.full(cfg.n_beams, 3.0, np.float32)
+    for g in ((2.0, 0.0), (3.0, 0.0)):
+        pol.act(r, angles, 0.0, 0.0, goal=g)
+    assert (float(pol.module.d_best), int(pol.module.since_best)) == (2.0, 1)
+    np.testing.assert_allclose(pol.state_vector(r, angles, 0.0, 0.0, goal=(3.0, 0.0))[-2:],
+                               [1.0 / cfg.goal_dist_scale, 1.0 / 9], atol=1e-7)
+
+
 def test_the_last_action_is_the_policys_own_command():
     """After act(), the next state ends with the action behind the returned command; reset()
     puts back the stopped command (-1, 0), as the simulator starts an episode."""
