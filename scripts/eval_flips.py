@@ -14,6 +14,8 @@ import json
 import os
 import sys
 
+from val_table import FLIP, flipped  # scripts/ is on the path when run as a script
+
 
 def table(res: dict):
     """[(policy folder name, [SR per world], overall SR)], in the evaluation's order."""
@@ -23,10 +25,6 @@ def table(res: dict):
         out.append((os.path.basename(os.path.normpath(src)),
                     [w["SR"]["value"] for w in m["per_world"]], m["overall"]["SR"]["value"]))
     return out
-
-
-def flipped(a, b):
-    return [abs(x - y) >= 0.5 for x, y in zip(a, b)]
 
 
 def main(argv=None):
@@ -52,7 +50,7 @@ def main(argv=None):
                   f"{sum(r[2] for r in rows) / k:.2f}", ""])
     lines.append(["flips", *[str(n) for n in n_flips], str(sum(n_flips)), ""])
     head = ["policy", *worlds, "overall", "flipped since the row above"]
-    print(f"{k} policies, {res['runs']} runs a world; {sum(n_flips)} world flips (|dSR| >= 0.5) "
+    print(f"{k} policies, {res['runs']} runs a world; {sum(n_flips)} world flips (|dSR| >= {FLIP}) "
           f"in {k - 1} steps between successive policies")
     if a.markdown:
         print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))

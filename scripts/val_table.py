@@ -27,9 +27,16 @@ def rows(run_dir: str, prefix: str = "", steps: int | None = None):
     return out
 
 
+FLIP = 0.5  # a world's SR moving by this much or more between two policies is a flip
+
+
+def flipped(a, b) -> list:
+    """Per world, whether its SR flipped between the two policies (scripts/eval_flips.py too)."""
+    return [abs(x - y) >= FLIP for x, y in zip(a, b)]
+
+
 def flips(rs) -> int:
-    return sum(abs(a - b) >= 0.5 for x, y in zip(rs, rs[1:])
-               for a, b in zip(x["worlds"], y["worlds"]))
+    return sum(sum(flipped(x["worlds"], y["worlds"])) for x, y in zip(rs, rs[1:]))
 
 
 def main(argv=None):
