@@ -96,6 +96,29 @@ def _active(key, m, lo_hi):
 SERPENTINE_END = (1.5, 4.0)  # m from the arena's edge: where a serpentine wall's gap is centred
 
 
+def _along(vertical, a, p):
+    """Points at `a` along walls at offsets p: (a, p) for walls along x, (p, a) along y."""
+    return jnp.where(vertical, jnp.stack([p, a], -1), jnp.stack([a, p], -1))
+
+
+def _wall_rows(cfg: EnvConfig, vertical, pos, active):
+    """Walls across the whole arena at offsets pos: box rows (x, y, half length, half
+    thickness, angle, active)."""
+    S = cfg.arena_size
+    ones = jnp.ones_like(pos)
+    ang = jnp.where(vertical, np.pi / 2, 0.0)
+    return jnp.concatenate([_along(vertical, ones * S / 2, pos), jnp.stack(
+        [ones * S / 2, ones * WALL_HALF, ones * ang, active], -1)], -1)
+
+
+def _gap_rows(centres, half, ang, active):
+    """Openings to carve through walls: box rows (x, y, half width, 3 x the wall's half
+    thickness, so the carve cuts clean through, angle, active); centres (..., 2)."""
+    ones = jnp.ones_like(half)
+    return jnp.concatenate([centres, jnp.stack(
+        [half, ones * (3 * WALL_HALF), ones * ang, active], -1)], -1)
+
+
 def _serpentine(key, cfg: EnvConfig, share: float):
     """Two parallel walls across the arena, one gap each at opposite ends (ours, issue 24):
     (walls (2, 6), gaps to carve (2, 6), whether this world is one; the rows' last column is
@@ -110,13 +133,9 @@ def _serpentine(key, cfg: EnvConfig, share: float):
     at = _u(k_at, (2,), *SERPENTINE_END)
     g = jnp.where(far_end, S - at, at)
     gw = _u(k_w, (2,), 0.4, 0.6)  # gap half-width: 0.8-1.2 m openings, as the levels' walls
-    ang = jnp.where(vertical, np.pi / 2, 0.0)
-    along = lambda a, p: jnp.where(vertical, jnp.stack([p, a], -1), jnp.stack([a, p], -1))  # noqa: E731
-    ones, flag = jnp.ones((2,)), jnp.full((2,), on, jnp.float32)
-    walls = jnp.concatenate([along(ones * S / 2, pos), jnp.stack(
-        [ones * S / 2, ones * WALL_HALF, ones * ang, flag], -1)], -1)
-    gaps = jnp.concatenate([along(g, pos), jnp.stack(
-        [gw, ones * 3 * WALL_HALF, ones * ang, flag], -1)], -1)
+    flag = jnp.full((2,), on, jnp.float32)
+    walls = _wall_rows(cfg, vertical, pos, flag)
+    gaps = _gap_rows(_along(vertical, g, pos), gw, jnp.where(vertical, np.pi / 2, 0.0), flag)
     return walls, gaps, on
 
 
@@ -143,17 +162,12 @@ def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0):
     block = jax.random.bernoulli(next(ks), spec.blocker, (nw,))
     which = jax.random.bernoulli(next(ks), 0.5, (nw,))
 
-    def along(a, p):  # coordinates of a point `a` along a wall at offset p
-        return jnp.where(vertical, jnp.stack([p, a], -1), jnp.stack([a, p], -1))
-
     ang = jnp.where(vertical, np.pi / 2, 0.0)
     ones = jnp.ones((nw,))
-    walls = jnp.concatenate([along(ones * S / 2, pos), jnp.stack(
-        [ones * S / 2, ones * WALL_HALF, ones * ang, ones], -1)], -1)
-    gap_c = jnp.stack([along(g1, pos), along(g2, pos)], 1)  # (nw, 2, 2)
+    walls = _wall_rows(cfg, vertical, pos, ones)
+    gap_c = jnp.stack([_along(vertical, g1, pos), _along(vertical, g2, pos)], 1)  # (nw, 2, 2)
     gap_open = jnp.stack([ones, open2.astype(jnp.float32)], 1)
-    carve = jnp.concatenate([gap_c, gw[..., None], jnp.full((nw, 2, 1), 3 * WALL_HALF),
-                             jnp.full((nw, 2, 1), ang), gap_open[..., None]], -1).reshape(-1, 6)
+    carve = _gap_rows(gap_c, gw, ang, gap_open).reshape(-1, 6)
     bsel = jnp.where(which, 1, 0)
     bc = gap_c[jnp.arange(nw), bsel]
     blockers = jnp.concatenate([bc, gw[jnp.arange(nw), bsel][:, None] + 0.15,

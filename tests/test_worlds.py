@@ -1,11 +1,14 @@
 """World generation: free, clear, reachable starts and goals; fields consistent with the grid."""
 
+import os
 from collections import deque
 
+import jax
 import numpy as np
 import pytest
 
-from envs import grid
+from envs import grid, worlds
+from envs.config import EnvConfig
 from envs.worlds import LEVELS
 
 
@@ -345,3 +348,24 @@ def test_serpentine_share_leaves_other_worlds_and_levels_as_they_were(cfg):
     other = _serpentine_worlds(cfg.replace(serpentine_share=1.0, serpentine_levels=(6,)), 2, 2)
     base = _serpentine_worlds(cfg, 2, 2)
     assert all(np.array_equal(np.asarray(base[k]), np.asarray(other[k])) for k in base)
+
+
+def test_layouts_are_those_of_201ddbe():
+    """Every level's shapes, plain and serpentine, for four keys each, as 201ddbe drew them
+    (tests/data/layouts_201ddbe.npz, written by that commit's envs/worlds.py): the wall and gap
+    rows now built by _wall_rows / _gap_rows for both changed nothing (bit for bit on the
+    machine that wrote the file; 1e-6 here, as another host's sin and cos may round
+    differently). A deliberate change of the layouts rewrites the file."""
+    ref = np.load(os.path.join(os.path.dirname(__file__), "data", "layouts_201ddbe.npz"))
+    cfg = EnvConfig()
+    seen = 0
+    for li, spec in enumerate(worlds.LEVELS):
+        for sp in (0.0, 0.5):
+            got = jax.vmap(lambda k: worlds._layout(k, spec, cfg, sp))(
+                jax.random.split(jax.random.PRNGKey(li), 4))
+            for j, a in enumerate(got):
+                want = ref[f"L{li + 1}_s{sp}_{j}"]
+                assert np.asarray(a).shape == want.shape
+                np.testing.assert_allclose(np.asarray(a), want, rtol=0, atol=1e-6)
+                seen += 1
+    assert seen == len(ref.files) == 72
