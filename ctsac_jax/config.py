@@ -115,6 +115,11 @@ class TrainConfig:
     max_minutes: float = 0.0  # wall-clock budget, 0 = none
     chunk_rounds: int = 50  # update rounds per jitted chunk between host logs
     checkpoint_every: int = 20  # chunks
+    # (ours) every snapshot_every chunks (0 = never) the policy is also kept as a policy folder
+    # RUN/snapshots/cNNNNNN (actor and config, no training state: what evaluate and
+    # ctsac-export read), beside the checkpoints, of which only the last two are kept: for
+    # evaluating a run's policies at short intervals (docs/LEVEL3.md sections 19-20).
+    snapshot_every: int = 0
     seed: int = 1  # paper III-B
     run_dir: str = "runs"
     bank_refresh_chunks: int = 0  # regenerate the world bank every k chunks, 0 = never
@@ -295,6 +300,7 @@ def validate(cfg: Config) -> Config:
     need(t.max_minutes >= 0, "train.max_minutes", "must be >= 0")
     need(t.chunk_rounds >= 1, "train.chunk_rounds", "must be >= 1")
     need(t.checkpoint_every >= 1, "train.checkpoint_every", "must be >= 1")
+    need(t.snapshot_every >= 0, "train.snapshot_every", "must be >= 0 (0: no snapshots)")
     need(t.bank_refresh_chunks >= 0, "train.bank_refresh_chunks", "must be >= 0")
     need(t.eval_episodes >= 0, "train.eval_episodes", "must be >= 0")
     need(t.devices >= 0, "train.devices", "must be >= 0 (0: every visible device)")

@@ -4,7 +4,8 @@ With no arguments it trains the default configuration, which sizes itself to the
 (configs/default.py: a small CPU run that learns level 1 in minutes, or compact CTSAC on
 thousands of robots on a GPU). A run folder under train.run_dir holds config.json,
 metrics.jsonl, TensorBoard events, curves.png, summary.json and orbax checkpoints, and with
-train.val_every > 0 best/, the policy best on the validation worlds (ctsac_jax/validation.py);
+train.val_every > 0 best/, the policy best on the validation worlds (ctsac_jax/validation.py),
+with train.snapshot_every > 0 snapshots/cNNNNNN, the policy every that many chunks;
 `--resume RUN_DIR` continues a run exactly where its last checkpoint left it. Compiled programs
 are kept in XLA's persistent cache (ctsac_jax/xla_cache.py: ~/.cache/ctsac_jax/xla, or
 CTSAC_XLA_CACHE=DIR, CTSAC_XLA_CACHE=off), so a later start loads them instead of compiling.
@@ -161,6 +162,13 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         ckpt.save(chunks, ts_, prog, policy=dict(actor=trainer.agent.eval_params(ts_.agent)),
                   best=best)
 
+    def snapshot(ts_, chunks):  # train.snapshot_every: the policy alone, as the end's live/
+        from ctsac_jax import policy_io
+
+        policy_io.save(os.path.join(run_dir, "snapshots", f"c{chunks:06d}"), cfg,
+                       jax.device_get(parallel.local(trainer.agent.eval_params(ts_.agent))),
+                       chunks)
+
     old_term = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         while True:
@@ -189,6 +197,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             if progress["chunks"] % cfg.train.checkpoint_every == 0:
                 save(ts, progress["chunks"])
                 last_good = progress["chunks"]
+            if cfg.train.snapshot_every and progress["chunks"] % cfg.train.snapshot_every == 0:
+                snapshot(ts, progress["chunks"])
             if status == "interrupted":
                 break
             if st["finished"] > 0:

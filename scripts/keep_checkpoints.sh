@@ -3,6 +3,8 @@
 # a policy folder SNAPS/pCHUNK (config.json + checkpoints/CHUNK), for evaluating a run's
 # policies at short intervals (docs/LEVEL3.md section 19). Stops when SNAPS/stop exists.
 # Usage: bash scripts/keep_checkpoints.sh RUN_DIR SNAPS &
+# A run started with train.snapshot_every=K writes such folders itself (RUN/snapshots/cNNNNNN,
+# the policy alone, no training state); this script serves runs started without it.
 set -u
 RUN=${1:?usage: keep_checkpoints.sh RUN_DIR SNAPS}; SNAPS=${2:?usage: keep_checkpoints.sh RUN_DIR SNAPS}
 mkdir -p "$SNAPS"

@@ -44,7 +44,7 @@ OUT_OF_RANGE = {
     "train.num_envs": ["0", "-4"], "train.replay_capacity": ["5", "-1", "100000000000"],
     "train.update_every": ["0"], "train.grad_steps": ["-1"],
     "train.learning_starts": ["-1", "100001"], "train.total_env_steps": ["0"],
-    "train.max_minutes": ["-1"], "train.chunk_rounds": ["0"], "train.checkpoint_every": ["0"],
+    "train.max_minutes": ["-1"], "train.chunk_rounds": ["0"], "train.checkpoint_every": ["0"], "train.snapshot_every": ["-1"],
     "train.seed": ["-1", "4294967296"], "train.run_dir": ["", "  "],
     "train.bank_refresh_chunks": ["-1"], "train.eval_episodes": ["-1"],
     "train.devices": ["-1", "100000"], "train.val_every": ["-1"],

@@ -145,9 +145,20 @@ def test_run_writes_its_outputs_and_resumes(tmp_path):
     from ctsac_jax.runlog import read_scalars
     from ctsac_jax.train import run
 
-    cfg = smoke(tmp_path, "train.total_env_steps=1600")  # 20 chunks, checkpoints 10 and 20
+    cfg = smoke(tmp_path, "train.total_env_steps=1600",  # 20 chunks, checkpoints 10 and 20
+                "train.snapshot_every=5")
     s = run(cfg, quiet=True)
     d = s["run_dir"]
+    # train.snapshot_every: policy folders every 5 chunks; the one at 10 is checkpoint 10's
+    from ctsac_jax import policy_io
+
+    assert sorted(os.listdir(os.path.join(d, "snapshots"))) == [
+        "c000005", "c000010", "c000015", "c000020"]
+    _, _, snap, step = policy_io.load(os.path.join(d, "snapshots", "c000010"))
+    _, _, held, held_step = policy_io.load(os.path.join(d, "checkpoints", "10"))
+    assert step == held_step == 10
+    for x, y in zip(jax.tree.leaves(snap), jax.tree.leaves(held), strict=True):
+        np.testing.assert_array_equal(x, y)
     for f in ("config.json", "metrics.jsonl", "curves.png", "summary.json"):
         assert os.path.isfile(os.path.join(d, f)), f
     assert os.listdir(os.path.join(d, "tb"))
