@@ -1,0 +1,88 @@
+"""Whether a policy trained with env.obs_progress_memory acts on it (issue 24, docs/LEVEL3.md
+section 20): its SR, collision and time-out shares on each test world with the memory as the
+environment computes it, and with the two values held at zero (what a robot that never left
+its best point reads), on the same runs and keys as the evaluation.
+
+    python scripts/memory_ablation.py POLICY_DIR [--runs 20] [--worlds 1 2 3 4 5 6] [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@contextlib.contextmanager
+def memory_at_zero():
+    """Inside, NavEnv observes (0, 0) for the progress memory; environments built or traced
+    inside only (the observation is traced into the jitted rollout)."""
+    import jax.numpy as jnp
+
+    from envs import nav_env
+
+    real = nav_env.progress_memory
+    nav_env.progress_memory = lambda cfg, dist, d_best, since: jnp.zeros((2,), jnp.float32)
+    try:
+        yield
+    finally:
+        nav_env.progress_memory = real
+
+
+def outcomes(m, cfg, worlds, runs):
+    import jax
+
+    from ctsac_jax.rollout import rollout_policy, world_key
+    from envs.nav_env import NavEnv
+    from envs.test_worlds import build_test_bank
+
+    bank = build_test_bank(cfg)
+    env = NavEnv(cfg, bank, episode_steps=cfg.eval_max_steps)  # a new env: a new trace
+    rows = []
+    for w in worlds:
+        keys = jax.random.split(world_key(0, bank, w - 1), runs)
+        out, _ = rollout_policy(env, bank, w - 1, m.agent, m.params, keys, cfg.eval_max_steps,
+                                m.cfg.agent.history)
+        rows.append({k: float(np.mean(out[k])) for k in ("success", "collision", "timeout")})
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("policy_dir")
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--worlds", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6])
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    if a.runs < 1 or not a.worlds or not all(1 <= w <= 6 for w in a.worlds):
+        ap.error("--runs must be >= 1, --worlds among 1-6")
+    from ctsac_jax.rollout import PolicyMethod
+
+    m = PolicyMethod(a.policy_dir)
+    if not m.cfg.env.obs_progress_memory:
+        ap.error(f"{a.policy_dir}: trained without env.obs_progress_memory: nothing to hold")
+    res = {"as computed": outcomes(m, m.cfg.env, a.worlds, a.runs)}
+    with memory_at_zero():
+        res["held at zero"] = outcomes(m, m.cfg.env, a.worlds, a.runs)
+    for name, rows in res.items():
+        print(f"{name:>12s}  " + "  ".join(
+            f"T{w} {r['success']:.2f} ({r['collision']:.2f}/{r['timeout']:.2f})"
+            for w, r in zip(a.worlds, rows))
+            + f"  mean {np.mean([r['success'] for r in rows]):.2f}")
+    print("(SR, then collision / time-out shares in brackets)")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(dict(policy=a.policy_dir, runs=a.runs, worlds=a.worlds, **res), f,
+                      indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
