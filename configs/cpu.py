@@ -9,7 +9,10 @@ weight 2), and 3-step returns (agent.n_step = 3, time-out aware: sac.n_step_targ
 Measured on this machine (docs/LEVEL3.md, 2026-12-18): level 3 passed under the sound decision
 (stage 4) in 9 minutes; before these changes level 3 stayed at 0.3-0.55. With 3-step returns
 (section 8) stage 4 came at 301k and 370k env steps in two seeds, against 776k and 606k with
-one-step targets."""
+one-step targets. The progress memory (env.obs_progress_memory: the distance beyond the
+episode's closest approach to the goal and the time since it; section 20, 2026-12-20): stage 4
+at 284,800 and 289,600 env steps (seeds 1 and 2, 9-minute runs) where the same machine
+without it had not passed level 3 in 435,200 (seed 1) and passed it at 361,600 (seed 2)."""
 
 from ctsac_jax.config import AgentConfig, Config, CurriculumConfig, TrainConfig
 from envs.config import EnvConfig
@@ -20,7 +23,7 @@ import ours
 def get_config() -> Config:
     return Config(
         name="ctsac_cpu",
-        env=ours.env(EnvConfig(worlds_per_level=8)),
+        env=ours.env(EnvConfig(worlds_per_level=8, obs_progress_memory=True)),
         agent=ours.agent(AgentConfig(network="transformer", history=3, embed=32, heads=4,
                                      enc_layers=1, dec_layers=1, dropout=0.0,
                                      critic_network="history_mlp", critic_hidden=(256, 256),

@@ -24,9 +24,12 @@ def test_configs_load_and_validate():
                  "default"):
         cfg = C.validate(C.load(name))
         # the paper's observation (eq. 1 + 4) in its config; ours add the segment means and
-        # the last action (configs/ours.py)
+        # the last action (configs/ours.py), the CPU default (and smoke, built on it) the
+        # progress memory too
         d = cfg.env.n_segments
-        assert cfg.env.obs_size == (d + 4 if name == "ctsac" else 2 * d + 6), name
+        want = d + 4 if name == "ctsac" else 2 * d + 6
+        cpu = name in ("cpu", "smoke") or (name == "default" and jax.default_backend() == "cpu")
+        assert cfg.env.obs_size == want + (2 if cpu else 0), name
     assert C.load("tsac").curriculum.mode == "none"
     assert C.load("c_tsac").curriculum.mode == "switch"
     assert C.load("csac").agent.network == "mlp"
