@@ -12,8 +12,12 @@ def get_config():
         name="smoke",
         # (no path fields, no demonstrator: building a bank's fields and driving its robots
         # would cost each of the tests' many short runs seconds; tests/test_expert.py runs them)
+        # (the progress memory off: level 1's goals are 1-2.5 m away, and the tests' stored
+        # numerics, tests/test_sweep.py's vmapped-equals-sequential included, predate it;
+        # tests/test_env.py and tests/test_export.py test the memory itself)
         env=dataclasses.replace(c.env, worlds_per_level=1, pairs_per_world=16,
-                                goal_distance=(1.0, 2.5), progress_path=False),
+                                goal_distance=(1.0, 2.5), progress_path=False,
+                                obs_progress_memory=False),
         agent=dataclasses.replace(c.agent, history=2, embed=16, heads=2, bc_weight=0.0),
         curriculum=dataclasses.replace(c.curriculum, window=50, min_episodes=20),
         # Short chunks and an early start, so the tests' runs share one compiled chunk.

@@ -24,11 +24,11 @@ def test_configs_load_and_validate():
                  "default"):
         cfg = C.validate(C.load(name))
         # the paper's observation (eq. 1 + 4) in its config; ours add the segment means and
-        # the last action (configs/ours.py), the CPU default (and smoke, built on it) the
-        # progress memory too
+        # the last action (configs/ours.py), the CPU default the progress memory too (not
+        # smoke, built on it: configs/smoke.py)
         d = cfg.env.n_segments
         want = d + 4 if name == "ctsac" else 2 * d + 6
-        cpu = name in ("cpu", "smoke") or (name == "default" and jax.default_backend() == "cpu")
+        cpu = name == "cpu" or (name == "default" and jax.default_backend() == "cpu")
         assert cfg.env.obs_size == want + (2 if cpu else 0), name
     assert C.load("tsac").curriculum.mode == "none"
     assert C.load("c_tsac").curriculum.mode == "switch"
