@@ -350,10 +350,7 @@ class ScanPolicy(nn.Module):
         """The progress memory after one control period (NavEnv.step_with): the least goal
         distance since reset() and the periods since it last fell."""
         d = torch.tensor(goal_dist, dtype=torch.float32, device=self.d_best.device)
-        if bool(self.d_best < 0):
-            self.d_best.copy_(d)
-            self.since_best.zero_()
-        elif bool(d < self.d_best):
+        if bool(self.d_best < 0) or bool(d < self.d_best):  # the first period, or closer
             self.d_best.copy_(d)
             self.since_best.zero_()
         else:
