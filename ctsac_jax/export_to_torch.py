@@ -49,6 +49,10 @@ def policy_config(agent_cfg, env_cfg, source: dict | None = None) -> dict:
     """The plain-valued config stored in policy.pt; torch_policy.ScanPolicy rebuilds from it."""
     arch = architecture(agent_cfg)
     a, e = agent_cfg, env_cfg
+    if getattr(e, "obs_visit_memory", False):
+        raise ExportError("env.obs_visit_memory is not exported: the module would need the "
+                          "robot's odometry pose each period (trained with it, the policy "
+                          "runs in the simulator and ctsac_jax.evaluate only)")
     cfg = dict(arch=arch, obs_dim=int(e.obs_size), act_dim=2, history=int(a.history),
                log_std_min=float(a.log_std_min), log_std_max=float(a.log_std_max),
                n_segments=int(e.n_segments), segmentation=str(e.segmentation),

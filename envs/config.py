@@ -60,6 +60,19 @@ class EnvConfig:
     # tell following the wall away from the goal from turning back and forth (LEVEL3 19-20).
     obs_progress_memory: bool = False
     progress_memory_steps: int = 500
+    # (ours) Memory of where the robot has been, visit_sectors + 1 values after the progress
+    # memory: its position stored every visit_stride steps in a ring of visit_slots, and of
+    # those stored, the share within visit_near m of it now, then per sector of the robot frame
+    # (sector 0 centred ahead, counter-clockwise) the share between visit_near and
+    # visit_radius m in that direction. The progress memory says that a detour is failing, not
+    # where the robot already looked: the loops on T2, T4 and T6 (LEVEL3 20) drive the same
+    # corridor up and down. Needs odometry on a robot; not exported (ctsac-export refuses it).
+    obs_visit_memory: bool = False
+    visit_stride: int = 10
+    visit_slots: int = 60
+    visit_sectors: int = 8
+    visit_near: float = 1.0  # m
+    visit_radius: float = 5.0  # m
 
     # Goal and episode.
     goal_radius: float = 0.4  # SPEC: 0.35-0.45 m
@@ -160,8 +173,9 @@ class EnvConfig:
     @property
     def feature_size(self) -> int:
         """The observation computed from a scan and the pose: LiDAR, v, w, goal distance and
-        angle, the progress memory if asked (what an observation delay holds back)."""
-        return self.lidar_size + 4 + (2 if self.obs_progress_memory else 0)
+        angle, the progress and visit memories if asked (what an observation delay holds back)."""
+        return (self.lidar_size + 4 + (2 if self.obs_progress_memory else 0)
+                + (self.visit_sectors + 1 if self.obs_visit_memory else 0))
 
     @property
     def obs_size(self) -> int:
@@ -257,6 +271,12 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(cfg.wander_window >= 1, "wander_window", "must be >= 1")
     need(isinstance(cfg.progress_memory_steps, int) and cfg.progress_memory_steps >= 1,
          "progress_memory_steps", "must be an integer >= 1")
+    for k in ("visit_stride", "visit_slots", "visit_sectors"):
+        need(isinstance(getattr(cfg, k), int) and getattr(cfg, k) >= 1, k,
+             "must be an integer >= 1")
+    need(cfg.visit_radius > 0, "visit_radius", "must be > 0 m")
+    need(0 <= cfg.visit_near < cfg.visit_radius, "visit_near",
+         "must lie in [0, visit_radius): the near share and the sectors' ring")
     need(cfg.wander_min_age >= 0, "wander_min_age", "must be >= 0")
     need(0 <= cfg.n_dynamic <= cfg.pairs_per_world, "n_dynamic",
          "must lie in [0, pairs_per_world] (discs start at distinct spawn points)")

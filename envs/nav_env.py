@@ -11,6 +11,9 @@ Observation (size d + 4), the normalisation the exported policy must repeat on r
    (env.obs_progress_memory: then min(d_goal - d_best, goal_dist_clip) / goal_dist_scale and
    min(steps since d_best last fell, progress_memory_steps) / progress_memory_steps, d_best the
    least goal distance of the episode so far, the start's included),
+   (env.obs_visit_memory: then visit_sectors + 1 shares of the positions stored every
+   visit_stride steps of this episode (the last visit_slots of them, / visit_slots): within
+   visit_near m, then per sector of the robot frame between visit_near and visit_radius m),
    (env.obs_last_action: then the last action the policy output, in [-1, 1]^2, (-1, 0) at
    an episode's start: the stopped command)]
 The angle to the goal is in the robot frame, counter-clockwise positive, in [-1, 1). An
@@ -122,6 +125,8 @@ class NavState:
     min_range: jax.Array  # clean minimum range of the last scan, m
     d_best: jax.Array  # least goal distance of this episode so far, m (progress memory)
     since_best: jax.Array  # int32 steps since d_best last fell
+    trail: jax.Array  # (visit_slots, 2) ring of positions for the visit memory ((1, 2) if off)
+    trail_n: jax.Array  # int32 positions stored in this episode (slot trail_n % slots is next)
     ep_return: jax.Array
     path_len: jax.Array
     key: jax.Array
@@ -133,6 +138,31 @@ def progress_memory(cfg: EnvConfig, dist, d_best, since_best):
     back = jnp.minimum(dist - d_best, cfg.goal_dist_clip) / cfg.goal_dist_scale
     n = cfg.progress_memory_steps
     return jnp.stack([jnp.maximum(back, 0.0), jnp.minimum(since_best, n).astype(jnp.float32) / n])
+
+
+def visit_memory(cfg: EnvConfig, pos, theta, trail, trail_n):
+    """env.obs_visit_memory's visit_sectors + 1 values: of the stored positions, the share
+    within visit_near m of pos, then per sector of the robot frame (sector j centred at
+    2 pi j / S, counter-clockwise) the share between visit_near and visit_radius m."""
+    n_slots, S = trail.shape[0], cfg.visit_sectors
+    held = jnp.arange(n_slots) < trail_n
+    rel = trail - pos
+    r = jnp.linalg.norm(rel, axis=-1)
+    bearing = jnp.arctan2(rel[:, 1], rel[:, 0]) - theta
+    sector = jnp.floor(jnp.mod(bearing + jnp.pi / S, 2 * jnp.pi) / (2 * jnp.pi / S))
+    sector = jnp.clip(sector.astype(jnp.int32), 0, S - 1)
+    near = held & (r < cfg.visit_near)
+    ring = held & (r >= cfg.visit_near) & (r < cfg.visit_radius)
+    per = jnp.sum(ring[:, None] & (sector[:, None] == jnp.arange(S)), axis=0)
+    return jnp.concatenate([jnp.sum(near)[None], per]).astype(jnp.float32) / n_slots
+
+
+def visit_store(cfg: EnvConfig, trail, trail_n, pos, t):
+    """The ring after step t: pos stored when t is a multiple of visit_stride."""
+    store = (t % cfg.visit_stride) == 0
+    slot = trail_n % trail.shape[0]
+    trail = jnp.where(store, trail.at[slot].set(pos), trail)
+    return trail, trail_n + store.astype(jnp.int32)
 
 
 def _active_discs(s: NavState):
@@ -228,6 +258,8 @@ class NavEnv(_BraxEnv):
             lag_tau=u(ks[13], cfg.velocity_lag), slip=u(ks[15], cfg.slip),
             min_range=jnp.full((), cfg.max_range), ep_return=jnp.zeros(()),
             d_best=jnp.linalg.norm(goal - start), since_best=jnp.zeros((), jnp.int32),
+            trail=jnp.zeros((cfg.visit_slots if cfg.obs_visit_memory else 1, 2)),
+            trail_n=jnp.zeros((), jnp.int32),
             path_len=jnp.zeros(()), key=jax.random.fold_in(key, 7))
 
     def _scan(self, bank: WorldBank, s: NavState, key):
@@ -261,6 +293,9 @@ class NavEnv(_BraxEnv):
                           angle / jnp.pi])
         if cfg.obs_progress_memory:
             tail = jnp.concatenate([tail, progress_memory(cfg, dist, s.d_best, s.since_best)])
+        if cfg.obs_visit_memory:
+            tail = jnp.concatenate([tail, visit_memory(cfg, s.robot.pos, s.robot.theta, s.trail,
+                                                       s.trail_n)])
         return jnp.concatenate([segs, tail])
 
     def _observe_new(self, bank, s: NavState, key):
@@ -350,6 +385,9 @@ class NavEnv(_BraxEnv):
                                                        cfg.wander_stride)
 
         closer = d_goal < s.d_best
+        if cfg.obs_visit_memory:
+            driven = driven.replace(**dict(zip(("trail", "trail_n"), visit_store(
+                cfg, s.trail, s.trail_n, rb.pos, t))))
         moved = driven.replace(t=t, dyn_pos=dyn_pos, dyn_vel=dyn_vel, hist=hist,
                                d_best=jnp.minimum(d_goal, s.d_best),
                                since_best=jnp.where(closer, 0, s.since_best + 1),

@@ -73,6 +73,8 @@ OUT_OF_RANGE = {
     "env.detour_levels": ["", "0", "7", "3,9"],
     "env.serpentine_share": ["-0.1", "1.5"], "env.serpentine_levels": ["", "0", "7", "6,9"],
     "env.progress_memory_steps": ["0", "-3"],
+    "env.visit_stride": ["0"], "env.visit_slots": ["0", "-2"], "env.visit_sectors": ["0"],
+    "env.visit_near": ["-0.5", "5", "9"], "env.visit_radius": ["0", "-1"],
 }
 NO_RANGE = {
     "agent.target_entropy": "any finite target entropy is meaningful (non-finite is tested)",
@@ -81,6 +83,7 @@ NO_RANGE = {
     "env.progress_path": "a bool: only its spelling can be wrong (tested)",
     "env.obs_last_action": "a bool: only its spelling can be wrong (tested)",
     "env.obs_progress_memory": "a bool: only its spelling can be wrong (tested)",
+    "env.obs_visit_memory": "a bool: only its spelling can be wrong (tested)",
 }
 WRONG_TYPE = {int: ["abc", "1.5", "", "1,2", "true"], float: ["abc", "", "1,2", "0x10"],
               bool: ["maybe", "2", ""]}

@@ -259,6 +259,52 @@ def test_progress_memory_against_numpy(cfg, bank):
     np.testing.assert_array_equal(np.asarray(std.obs), newest[0])
 
 
+def _visit_shares_numpy(c, pos, theta, stored):
+    """env.obs_visit_memory recomputed in float64 from the positions stored so far."""
+    kept = np.asarray(stored[-c.visit_slots:], np.float64).reshape(-1, 2)
+    rel = kept - pos
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    S = c.visit_sectors
+    bearing = np.arctan2(rel[:, 1], rel[:, 0]) - theta
+    sector = np.floor(np.mod(bearing + np.pi / S, 2 * np.pi) / (2 * np.pi / S)).astype(int)
+    ring = (r >= c.visit_near) & (r < c.visit_radius)
+    out = [np.sum(r < c.visit_near)] + [np.sum(ring & (sector == j)) for j in range(S)]
+    return np.asarray(out, np.float64) / c.visit_slots
+
+
+def test_visit_memory_against_numpy(cfg, bank):
+    """env.obs_visit_memory: after the goal tail, the shares of the positions stored every
+    visit_stride steps (the last visit_slots) near the robot and per sector of its frame,
+    recomputed in NumPy over a random drive that wraps the ring; a new episode starts empty."""
+    c = cfg.replace(obs_visit_memory=True, visit_stride=3, visit_slots=5, visit_sectors=8,
+                    visit_near=0.3, visit_radius=3.0, obs_delay=(0, 0), action_delay=(0, 0),
+                    range_noise_std=(0.0, 0.0), beam_dropout=(0.0, 0.0))
+    env = NavEnv(c, bank, episode_steps=1000)
+    assert env.observation_size == c.n_segments + 4 + 9
+    step = jax.jit(lambda s, a: env.step_with(bank, s, a, auto_reset=False))
+    st = env.reset(jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(np.asarray(st.obs[-9:]), np.zeros(9))
+    rng = np.random.default_rng(1)
+    stored, seen = [], np.zeros(9)
+    for t in range(1, 46):
+        st = step(st, jnp.asarray([rng.uniform(0.3, 1), rng.uniform(0.5, 1)], jnp.float32))
+        if float(st.done):
+            break
+        rb = st.pipeline_state.robot
+        pos, theta = np.array([float(rb.x), float(rb.y)]), float(rb.theta)
+        if t % c.visit_stride == 0:
+            stored.append(pos)
+        want = _visit_shares_numpy(c, pos, theta, stored)
+        np.testing.assert_allclose(np.asarray(st.obs[-9:]), want, atol=1e-6)
+        seen = np.maximum(seen, want)
+    assert t > 3 * c.visit_slots and len(stored) > c.visit_slots  # the ring wrapped
+    assert seen[0] > 0 and np.count_nonzero(seen[1:]) >= 2  # near and several sectors
+    ended = st.replace(pipeline_state=st.pipeline_state.replace(t=jnp.int32(999)))
+    st = jax.jit(lambda s, a: env.step_with(bank, s, a))(ended, jnp.array([0.5, 0.5]))
+    assert float(st.done) == 1
+    np.testing.assert_array_equal(np.asarray(st.obs[-9:]), np.zeros(9))
+
+
 def test_min_and_mean_features(cfg, bank):
     """env.lidar_features="min+mean": the d segment minima, then the d segment means of the
     same scan (normalised by max_range), then the usual tail."""

@@ -658,3 +658,12 @@ def test_act_through_torchscript_equals_the_eager_module(agents):
                  for s in scans]
     np.testing.assert_allclose(np.array(fast), np.array([e.numpy() for e in eager]),
                                rtol=1e-5, atol=1e-6)
+
+
+def test_the_visit_memory_is_refused_in_one_line():
+    """env.obs_visit_memory needs the robot's pose each period, which the module does not take:
+    export refuses it by name instead of writing a policy whose states would differ."""
+    agent = AgentConfig(network="transformer", history=3, embed=16, heads=2)
+    with pytest.raises(ex.ExportError, match="obs_visit_memory"):
+        ex.policy_config(agent, EnvConfig(obs_visit_memory=True))
+    assert ex.policy_config(agent, EnvConfig())["obs_dim"] == EnvConfig().obs_size
