@@ -1,9 +1,11 @@
-"""Whether a policy trained with env.obs_progress_memory acts on it (issue 24, docs/LEVEL3.md
-section 20): its SR, collision and time-out shares on each test world with the memory as the
-environment computes it, and with the two values held at zero (what a robot that never left
-its best point reads), on the same runs and keys as the evaluation.
+"""Whether a policy trained with env.obs_progress_memory (or env.obs_visit_memory) acts on it
+(issue 24, docs/LEVEL3.md sections 20-21): its SR, collision and time-out shares on each test
+world with the memory as the environment computes it, and with its values held at zero (the
+progress memory: what a robot that never left its best point reads; the visit memory: what one
+that has stored no position reads), on the same runs and keys as the evaluation.
 
-    python scripts/memory_ablation.py POLICY_DIR [--runs 20] [--worlds 1 2 3 4 5 6] [--json F]
+    python scripts/memory_ablation.py POLICY_DIR [--hold progress|visit] [--runs 20]
+        [--worlds 1 2 3 4 5 6] [--json F]
 """
 
 from __future__ import annotations
@@ -19,20 +21,25 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
+MEMORIES = {"progress": ("obs_progress_memory", "progress_memory"),
+            "visit": ("obs_visit_memory", "visit_memory")}
+
+
 @contextlib.contextmanager
-def memory_at_zero():
-    """Inside, NavEnv observes (0, 0) for the progress memory; environments built or traced
+def memory_at_zero(which: str = "progress"):
+    """Inside, NavEnv observes zeros for that memory's values; environments built or traced
     inside only (the observation is traced into the jitted rollout)."""
     import jax.numpy as jnp
 
     from envs import nav_env
 
-    real = nav_env.progress_memory
-    nav_env.progress_memory = lambda cfg, dist, d_best, since: jnp.zeros((2,), jnp.float32)
+    name = MEMORIES[which][1]
+    real = getattr(nav_env, name)
+    setattr(nav_env, name, lambda *a: jnp.zeros_like(real(*a)))
     try:
         yield
     finally:
-        nav_env.progress_memory = real
+        setattr(nav_env, name, real)
 
 
 def outcomes(m, cfg, worlds, runs):
@@ -57,6 +64,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("policy_dir")
+    ap.add_argument("--hold", choices=sorted(MEMORIES), default="progress")
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--worlds", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6])
     ap.add_argument("--json", default=None)
@@ -66,10 +74,11 @@ def main(argv=None):
     from ctsac_jax.rollout import PolicyMethod
 
     m = PolicyMethod(a.policy_dir)
-    if not m.cfg.env.obs_progress_memory:
-        ap.error(f"{a.policy_dir}: trained without env.obs_progress_memory: nothing to hold")
+    flag = MEMORIES[a.hold][0]
+    if not getattr(m.cfg.env, flag):
+        ap.error(f"{a.policy_dir}: trained without env.{flag}: nothing to hold")
     res = {"as computed": outcomes(m, m.cfg.env, a.worlds, a.runs)}
-    with memory_at_zero():
+    with memory_at_zero(a.hold):
         res["held at zero"] = outcomes(m, m.cfg.env, a.worlds, a.runs)
     for name, rows in res.items():
         print(f"{name:>12s}  " + "  ".join(
@@ -79,8 +88,8 @@ def main(argv=None):
     print("(SR, then collision / time-out shares in brackets)")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump(dict(policy=a.policy_dir, runs=a.runs, worlds=a.worlds, **res), f,
-                      indent=1)
+            json.dump(dict(policy=a.policy_dir, held=a.hold, runs=a.runs, worlds=a.worlds,
+                           **res), f, indent=1)
     return 0
 
 
