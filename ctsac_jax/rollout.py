@@ -171,6 +171,21 @@ def world_key(seed: int, bank, w: int):
     return jax.random.fold_in(jax.random.PRNGKey(seed), ident & 0x7FFFFFFF)
 
 
+def outcome_shares(env, bank, worlds, agent, params, history: int, runs: int, max_steps: int,
+                   seed: int = 0):
+    """Per world of `worlds` (0-based bank indices), the shares of success, collision and
+    time-out and the mean path length (m) over `runs` runs on evaluate()'s keys: for scripts
+    that score a policy's variants (other weights, an observation held) against its
+    evaluation, run for run."""
+    rows = []
+    for w in worlds:
+        keys = jax.random.split(world_key(seed, bank, w), runs)
+        out, _ = rollout_policy(env, bank, w, agent, params, keys, max_steps, history)
+        rows.append({k: float(np.mean(out[k])) for k in ("success", "collision", "timeout",
+                                                         "path_length")})
+    return rows
+
+
 def evaluate(methods, env_cfg: EnvConfig, runs: int = 100, max_steps: int = 1000, seed: int = 0,
              bank=None, world_names=None, progress=True):
     """{'worlds': names, 'methods': {name: {'per_world': [...], 'overall': ...}}, 'traj': ...}."""

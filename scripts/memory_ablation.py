@@ -43,21 +43,14 @@ def memory_at_zero(which: str = "progress"):
 
 
 def outcomes(m, cfg, worlds, runs):
-    import jax
-
-    from ctsac_jax.rollout import rollout_policy, world_key
+    from ctsac_jax.rollout import outcome_shares
     from envs.nav_env import NavEnv
     from envs.test_worlds import build_test_bank
 
     bank = build_test_bank(cfg)
     env = NavEnv(cfg, bank, episode_steps=cfg.eval_max_steps)  # a new env: a new trace
-    rows = []
-    for w in worlds:
-        keys = jax.random.split(world_key(0, bank, w - 1), runs)
-        out, _ = rollout_policy(env, bank, w - 1, m.agent, m.params, keys, cfg.eval_max_steps,
-                                m.cfg.agent.history)
-        rows.append({k: float(np.mean(out[k])) for k in ("success", "collision", "timeout")})
-    return rows
+    return outcome_shares(env, bank, [w - 1 for w in worlds], m.agent, m.params,
+                          m.cfg.agent.history, runs, cfg.eval_max_steps)
 
 
 def main(argv=None):

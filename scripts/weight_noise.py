@@ -63,7 +63,7 @@ def main(argv=None):
         ap.error("--scale must be >= 0, --draws and --runs >= 1, --worlds among 1-6")
     import jax
 
-    from ctsac_jax.rollout import PolicyMethod, rollout_policy, world_key
+    from ctsac_jax.rollout import PolicyMethod, outcome_shares
     from envs.nav_env import NavEnv
     from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
@@ -79,12 +79,9 @@ def main(argv=None):
     rows = []
     for d in range(a.draws + 1):
         p = m.params if d == 0 else perturb(m.params, jax.random.PRNGKey(d), a.scale)
-        sr = []
-        for w in a.worlds:
-            keys = jax.random.split(world_key(0, bank, w - 1), a.runs)
-            out, _ = rollout_policy(env, bank, w - 1, m.agent, p, keys, cfg.eval_max_steps,
-                                    m.cfg.agent.history)
-            sr.append(float(np.mean(out["success"])))
+        sr = [r["success"] for r in outcome_shares(env, bank, [w - 1 for w in a.worlds],
+                                                   m.agent, p, m.cfg.agent.history, a.runs,
+                                                   cfg.eval_max_steps)]
         rows.append(sr)
         print(("policy   " if d == 0 else f"draw {d:3d} ") + "  ".join(
             f"T{w} {x:.2f}" for w, x in zip(a.worlds, sr)), flush=True)

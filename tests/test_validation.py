@@ -55,8 +55,9 @@ def test_validation_is_deterministic_and_test_worlds_match_evaluate(tmp_path):
     """The same actor gives the same runs (fixed keys: a random heading and sensor noise per
     run, so different keys would change the path lengths), and each test world's runs are
     those `evaluate` gives that world at its seed 0 with the same runs and steps."""
-    from ctsac_jax.rollout import Recorder, evaluate, rollout_policy
+    from ctsac_jax.rollout import Recorder, evaluate, outcome_shares, rollout_policy
     from ctsac_jax.trainer import make_agent
+    from envs.nav_env import NavEnv
 
     cfg = smoke(tmp_path, "train.val_episodes=2", "train.val_every=1")
     agent = make_agent(cfg, cfg.env.obs_size)
@@ -75,8 +76,13 @@ def test_validation_is_deterministic_and_test_worlds_match_evaluate(tmp_path):
                                   cfg.agent.history)
 
     rec = Recorder(Method())
-    evaluate([rec], cfg.env, runs=2, max_steps=20, progress=False)
+    _, _, bank = evaluate([rec], cfg.env, runs=2, max_steps=20, progress=False)
+    # the scripts' per-world shares (rollout.outcome_shares) are those of the same runs
+    shares = outcome_shares(NavEnv(cfg.env, bank, episode_steps=20), bank, range(6), agent,
+                            actor, cfg.agent.history, 2, 20)
     for w, out in enumerate(rec.outs):
+        for k in ("success", "collision", "timeout", "path_length"):
+            assert shares[w][k] == pytest.approx(float(np.mean(out[k])), rel=1e-6), (w, k)
         mine = val.world == val.n_val + w
         for k in ("success", "collision", "timeout", "steps"):
             np.testing.assert_array_equal(out[k], a[k][mine], err_msg=f"T{w + 1} {k}")
