@@ -111,10 +111,12 @@ def _wall_rows(cfg: EnvConfig, vertical, pos, active):
         [ones * S / 2, ones * WALL_HALF, ones * ang, active], -1)], -1)
 
 
-def _gap_rows(centres, half, ang, active):
-    """Openings to carve through walls: box rows (x, y, half width, 3 x the wall's half
-    thickness, so the carve cuts clean through, angle, active); centres (..., 2)."""
+def _gap_rows(centres, half, vertical, active):
+    """Openings to carve through walls along y if `vertical`, else x: box rows (x, y, half
+    width, 3 x the wall's half thickness, so the carve cuts clean through, angle, active);
+    centres (..., 2)."""
     ones = jnp.ones_like(half)
+    ang = jnp.where(vertical, np.pi / 2, 0.0)
     return jnp.concatenate([centres, jnp.stack(
         [half, ones * (3 * WALL_HALF), ones * ang, active], -1)], -1)
 
@@ -135,7 +137,7 @@ def _serpentine(key, cfg: EnvConfig, share: float):
     gw = _u(k_w, (2,), 0.4, 0.6)  # gap half-width: 0.8-1.2 m openings, as the levels' walls
     flag = jnp.full((2,), on, jnp.float32)
     walls = _wall_rows(cfg, vertical, pos, flag)
-    gaps = _gap_rows(_along(vertical, g, pos), gw, jnp.where(vertical, np.pi / 2, 0.0), flag)
+    gaps = _gap_rows(_along(vertical, g, pos), gw, vertical, flag)
     return walls, gaps, on
 
 
@@ -167,7 +169,7 @@ def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0):
     walls = _wall_rows(cfg, vertical, pos, ones)
     gap_c = jnp.stack([_along(vertical, g1, pos), _along(vertical, g2, pos)], 1)  # (nw, 2, 2)
     gap_open = jnp.stack([ones, open2.astype(jnp.float32)], 1)
-    carve = _gap_rows(gap_c, gw, ang, gap_open).reshape(-1, 6)
+    carve = _gap_rows(gap_c, gw, vertical, gap_open).reshape(-1, 6)
     bsel = jnp.where(which, 1, 0)
     bc = gap_c[jnp.arange(nw), bsel]
     blockers = jnp.concatenate([bc, gw[jnp.arange(nw), bsel][:, None] + 0.15,
