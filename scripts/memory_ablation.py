@@ -5,7 +5,11 @@ progress memory: what a robot that never left its best point reads; the visit me
 that has stored no position reads), on the same runs and keys as the evaluation.
 
     python scripts/memory_ablation.py POLICY_DIR [--hold progress|visit] [--runs 20]
-        [--worlds 1 2 3 4 5 6] [--json F]
+        [--worlds 1 2 3 4 5 6] [--json F] [--validation]
+
+--validation scores on the run's validation bank instead (training's Validation: its worlds of
+levels 4-6 and the test worlds, --runs runs each, its keys), where choosing between the two
+is not choosing on the test worlds.
 """
 
 from __future__ import annotations
@@ -53,6 +57,17 @@ def outcomes(m, cfg, worlds, runs):
                           m.cfg.agent.history, runs, cfg.eval_max_steps)
 
 
+def validation_outcomes(m, runs):
+    """Validation's record fields (val/..., test/...) of the policy, --runs runs a world."""
+    import dataclasses
+
+    from ctsac_jax import validation as V
+
+    cfg = dataclasses.replace(m.cfg, train=dataclasses.replace(m.cfg.train, val_episodes=runs))
+    val = V.Validation(cfg, m.agent, m.path, primary=False)  # a new env: a new trace
+    return V.outcomes(val.rollout(m.params), val.world, val.n_val, val.test_names)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -61,6 +76,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--worlds", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6])
     ap.add_argument("--json", default=None)
+    ap.add_argument("--validation", action="store_true")
     a = ap.parse_args(argv)
     if a.runs < 1 or not a.worlds or not all(1 <= w <= 6 for w in a.worlds):
         ap.error("--runs must be >= 1, --worlds among 1-6")
@@ -70,6 +86,17 @@ def main(argv=None):
     flag = MEMORIES[a.hold][0]
     if not getattr(m.cfg.env, flag):
         ap.error(f"{a.policy_dir}: trained without env.{flag}: nothing to hold")
+    if a.validation:
+        res = {"as computed": validation_outcomes(m, a.runs)}
+        with memory_at_zero(a.hold):
+            res["held at zero"] = validation_outcomes(m, a.runs)
+        for name, r in res.items():
+            print(f"{name:>12s}  " + "  ".join(f"{k} {v:.3f}" for k, v in r.items()))
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(dict(policy=a.policy_dir, held=a.hold, runs=a.runs, bank="validation",
+                               **res), f, indent=1)
+        return 0
     res = {"as computed": outcomes(m, m.cfg.env, a.worlds, a.runs)}
     with memory_at_zero(a.hold):
         res["held at zero"] = outcomes(m, m.cfg.env, a.worlds, a.runs)
