@@ -171,6 +171,12 @@ def world_key(seed: int, bank, w: int):
     return jax.random.fold_in(jax.random.PRNGKey(seed), ident & 0x7FFFFFFF)
 
 
+def run_keys(seed: int, bank, w: int, runs: int):
+    """The `runs` runs' keys (runs, 2) for world w: what evaluate(), validation and the scripts
+    that score a policy's variants all draw, so each scores the same runs."""
+    return jax.random.split(world_key(seed, bank, w), runs)
+
+
 def outcome_shares(env, bank, worlds, agent, params, history: int, runs: int, max_steps: int,
                    seed: int = 0):
     """Per world of `worlds` (0-based bank indices), the shares of success, collision and
@@ -179,7 +185,7 @@ def outcome_shares(env, bank, worlds, agent, params, history: int, runs: int, ma
     evaluation, run for run."""
     rows = []
     for w in worlds:
-        keys = jax.random.split(world_key(seed, bank, w), runs)
+        keys = run_keys(seed, bank, w, runs)
         out, _ = rollout_policy(env, bank, w, agent, params, keys, max_steps, history)
         rows.append({k: float(np.mean(out[k])) for k in ("success", "collision", "timeout",
                                                          "path_length")})
@@ -201,7 +207,7 @@ def evaluate(methods, env_cfg: EnvConfig, runs: int = 100, max_steps: int = 1000
         t0 = time.time()
         outs, per_world = [], []
         for w in range(bank.n_worlds):
-            keys = jax.random.split(world_key(seed, bank, w), runs)
+            keys = run_keys(seed, bank, w, runs)
             out, tr = m.run(env, bank, w, keys, max_steps)
             outs.append(out)
             per_world.append(summarize(out))

@@ -140,7 +140,7 @@ class Validation:
     """The banks, the compiled rollout and the best policy of one training run."""
 
     def __init__(self, cfg, agent, run_dir: str, primary: bool = True):
-        from ctsac_jax.rollout import concat_banks, world_key
+        from ctsac_jax.rollout import concat_banks, run_keys
         from envs.nav_env import NavEnv
         from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
@@ -157,11 +157,10 @@ class Validation:
         self.hashes = occupancy_hashes(self.val_bank)
         n_test = self.test_bank.n_worlds
         self.world = np.repeat(np.arange(self.n_val + n_test), self.runs).astype(np.int32)
-        # evaluate()'s keys at seed 0: each from its world's own identity (rollout.world_key)
+        # evaluate()'s keys at seed 0: each from its world's own identity (rollout.run_keys)
         self.keys = jnp.concatenate(
-            [jax.random.split(world_key(0, self.val_bank, w), self.runs) for w in range(self.n_val)]
-            + [jax.random.split(world_key(0, self.test_bank, w), self.runs)
-               for w in range(n_test)])
+            [run_keys(0, self.val_bank, w, self.runs) for w in range(self.n_val)]
+            + [run_keys(0, self.test_bank, w, self.runs) for w in range(n_test)])
         p = np.asarray(self.val_bank.pairs[:, 0])
         self.distances = np.linalg.norm(p[:, :2] - p[:, 2:], axis=-1)
         self.dir = os.path.join(run_dir, "best")

@@ -96,9 +96,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.runs < 1:
         ap.error(f"--runs: must be >= 1, got {a.runs}")
-    import jax
 
-    from ctsac_jax.rollout import PolicyMethod, world_key
+    from ctsac_jax.rollout import PolicyMethod, run_keys
     from envs import path_field
     from envs.nav_env import NavEnv
     from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
@@ -114,7 +113,7 @@ def main(argv=None):
     out = dict(policy=a.policy_dir, driver="demonstrator" if a.demonstrator else m.name,
                runs=a.runs, worlds={})
     for w, name in enumerate(TEST_WORLD_NAMES):
-        keys = jax.random.split(world_key(0, bank, w), a.runs)
+        keys = run_keys(0, bank, w, a.runs)
         if a.demonstrator:
             trajs, ok = demonstrator_runs(cfg, bank, env, w, keys, steps)
         else:
