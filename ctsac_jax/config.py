@@ -63,6 +63,11 @@ class AgentConfig:
     # own included (as DAgger labels them): bc_weight x |tanh(mu) - a_expert|^2 joins the
     # actor's loss. The labels need the bank's path fields (env.progress_path).
     bc_weight: float = 0.0
+    # (ours, off) the Q-filter of Nair et al. 2018: the regression counts only at the replayed
+    # states where both frozen critics' minimum at the demonstrator's action exceeds it at the
+    # policy's sampled action, so where the map-reading demonstrator's choice cannot be told
+    # from the observation (a gap beyond the LiDAR's range) the critics, not the labels, decide
+    bc_filter: bool = False
     # (ours, SAC only; 0 = off) Polyak rate, per actor update, of an averaged copy of the actor
     # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
     # the live actor still acts while training
@@ -257,6 +262,8 @@ def validate(cfg: Config) -> Config:
          "averages SAC's actor only (agent.algo=sac)")
     need(a.bc_weight == 0 or a.algo == "sac", "agent.bc_weight",
          "the demonstrator's labels are SAC's only (TD3: 0)")
+    need(not a.bc_filter or a.bc_weight > 0, "agent.bc_filter",
+         "filters the demonstrator's regression: needs agent.bc_weight > 0")
     d = a.actor_lr_decay
     need(len(d) in (0, 3), "agent.actor_lr_decay",
          "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")

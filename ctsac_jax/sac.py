@@ -220,18 +220,25 @@ class SAC:
         acts = batch["action"][:, :T]  # (B, T, A): the burn-in steps' stored actions, then a_t
         zero_a = jnp.zeros_like(acts)
         with_a = lambda act: jnp.concatenate([S, act], -1)  # noqa: E731
-        x = jnp.stack([with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(acts),
-                       with_a(acts), with_a(acts.at[:, -1].set(pi)), with_a(acts.at[:, -1].set(pi))])
+        x = [with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(acts),
+             with_a(acts), with_a(acts.at[:, -1].set(pi)), with_a(acts.at[:, -1].set(pi))]
         sg = jax.lax.stop_gradient
         pick = lambda i: jax.tree.map(lambda p: p[i], critic_p)  # noqa: E731
-        params = jax.tree.map(lambda *p: jnp.stack(p), pick(0), state.v_target, pick(1), pick(2),
-                              sg(pick(1)), sg(pick(2)))
-        segs = jnp.stack([seg, seg2, seg, seg, seg, seg])
-        train = jnp.array([True, False, True, True, False, False])
+        nets = [pick(0), state.v_target, pick(1), pick(2), sg(pick(1)), sg(pick(2))]
+        segs = [seg, seg2, seg, seg, seg, seg]
+        train = [True, False, True, True, False, False]
+        q_filter = self.cfg.bc_weight > 0 and self.cfg.bc_filter
+        if q_filter:  # both critics, frozen, at the demonstrator's action in the policy's place
+            label = batch["label"][:, T - 1]
+            x += [with_a(acts.at[:, -1].set(label))] * 2
+            nets += [sg(pick(1)), sg(pick(2))]
+            segs += [seg, seg]
+            train += [False, False]
         out = jax.vmap(lambda p, xi, si, ti, k: self.critic_net.apply(
             {"params": p}, xi, si, ti, rngs={"dropout": k})[:, -1, 0])(
-            params, x, segs, train, jax.random.split(k_drop_c, 6))
-        v, v_next, q1, q2, q1_pi, q2_pi = out  # each (B,): the last step of its window
+            jax.tree.map(lambda *p: jnp.stack(p), *nets), jnp.stack(x), jnp.stack(segs),
+            jnp.array(train), jax.random.split(k_drop_c, len(x)))
+        v, v_next, q1, q2, q1_pi, q2_pi = out[:6]  # each (B,): the last step of its window
         min_q_pi = jnp.minimum(q1_pi, q2_pi)
         v_goal = sg(min_q_pi - alpha * logp)
         loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
@@ -243,7 +250,13 @@ class SAC:
         aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),
                    q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))
         if self.cfg.bc_weight > 0:  # the demonstrator's action at the learned step (config.py)
-            loss_bc = jnp.mean(jnp.sum((jnp.tanh(mu) - batch["label"][:, T - 1]) ** 2, -1))
+            err = jnp.sum((jnp.tanh(mu) - batch["label"][:, T - 1]) ** 2, -1)
+            if q_filter:  # Q-filter (Nair et al. 2018): imitate only where the critics prefer it
+                keep = sg(jnp.minimum(out[6], out[7]) > min_q_pi).astype(err.dtype)
+                loss_bc = jnp.sum(keep * err) / err.shape[0]
+                aux["bc_kept"] = jnp.mean(keep)
+            else:
+                loss_bc = jnp.mean(err)
             loss_pi = loss_pi + self.cfg.bc_weight * loss_bc
             aux["loss_bc"] = loss_bc
         return loss_v + loss_q + loss_pi, aux

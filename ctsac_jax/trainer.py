@@ -80,7 +80,8 @@ class Trainer:
         self.L = cfg.env.n_levels
         self.rows = cfg.train.replay_capacity // self.N
         self.labels = cfg.agent.bc_weight > 0  # the demonstrator labels every transition
-        self.loss_keys = LOSS_KEYS[cfg.agent.algo] + (("loss_bc",) if self.labels else ())
+        self.loss_keys = (LOSS_KEYS[cfg.agent.algo] + (("loss_bc",) if self.labels else ())
+                          + (("bc_kept",) if self.labels and cfg.agent.bc_filter else ()))
         # Built once: a fresh jax.jit per init() call would compile the reset again.
         self._reset = jax.jit(jax.vmap(self.env.reset_with, in_axes=(None, 0, None)))
         self._init_jit = None

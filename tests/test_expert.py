@@ -145,6 +145,47 @@ def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
     assert float(aux2["loss_bc"]) < 1e-10
 
 
+def test_the_q_filter_keeps_the_labels_the_critics_prefer():
+    """agent.bc_filter: the regression counts only where min(Q1, Q2) at the demonstrator's
+    action exceeds it at the policy's sampled action (recomputed here from the critics), and
+    the other losses do not change."""
+    from batches import random_batch
+
+    from ctsac_jax import networks
+    from ctsac_jax.config import AgentConfig
+    from ctsac_jax.sac import SAC
+
+    T, D, B = 3, 36, 64
+    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
+                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
+                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, bc_weight=2.5)
+    batch = random_batch(B, T, D, seed=3)
+    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    plain, filt = SAC(base, D), SAC(base.__class__(**{**base.__dict__, "bc_filter": True}), D)
+    st = plain.init(jax.random.PRNGKey(0))
+    key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
+    _, aux0 = plain._losses(st.actor, st.critic, st, batch, key, alpha)
+    _, aux1 = filt._losses(st.actor, st.critic, st, batch, key, alpha)
+    mu, log_std = plain.improve(st.actor, batch)
+    pi, _ = networks.squashed_gaussian(mu, log_std, jax.random.split(key, 3)[0])
+    seg = networks.segment_ids(batch["first"])[:, :T]
+    acts = batch["action"][:, :T]
+
+    def min_q(a_last):
+        x = jnp.concatenate([batch["obs"][:, :T], acts.at[:, -1].set(a_last)], -1)
+        qs = [plain.critic_net.apply({"params": jax.tree.map(lambda p: p[i], st.critic)}, x, seg,
+                                     False)[:, -1, 0] for i in (1, 2)]
+        return np.minimum(*map(np.asarray, qs))
+
+    keep = min_q(batch["label"][:, T - 1]) > min_q(pi)
+    err = np.sum((np.tanh(np.asarray(mu)) - np.asarray(batch["label"][:, T - 1])) ** 2, -1)
+    assert 0 < keep.sum() < B  # both kinds of state occur in this batch
+    assert float(aux1["bc_kept"]) == pytest.approx(keep.mean())
+    assert float(aux1["loss_bc"]) == pytest.approx(float(np.sum(keep * err) / B), rel=1e-5)
+    for k in ("loss_v", "loss_q", "loss_pi", "entropy"):
+        assert float(aux1[k]) == pytest.approx(float(aux0[k]), rel=1e-6), k
+
+
 @pytest.mark.fault
 def test_bc_weight_is_checked():
     cfg = C.load("smoke")
@@ -152,3 +193,5 @@ def test_bc_weight_is_checked():
         C.validate(C.apply_overrides(cfg, ["agent.bc_weight=1"]))
     with pytest.raises(ConfigError, match="agent.bc_weight: must be >= 0"):
         C.validate(C.apply_overrides(cfg, ["agent.bc_weight=-1", "env.progress_path=true"]))
+    with pytest.raises(ConfigError, match="agent.bc_filter: filters"):
+        C.validate(C.apply_overrides(cfg, ["agent.bc_filter=true"]))
