@@ -68,6 +68,9 @@ class AgentConfig:
     # policy's sampled action, so where the map-reading demonstrator's choice cannot be told
     # from the observation (a gap beyond the LiDAR's range) the critics, not the labels, decide
     bc_filter: bool = False
+    # (ours) the curriculum stage from which bc_filter applies; before it every label counts
+    # (section 22 of docs/LEVEL3.md: the filter from the start slowed level 3 4.7-fold)
+    bc_filter_from: int = 1
     # (ours, SAC only; 0 = off) Polyak rate, per actor update, of an averaged copy of the actor
     # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
     # the live actor still acts while training
@@ -264,6 +267,10 @@ def validate(cfg: Config) -> Config:
          "the demonstrator's labels are SAC's only (TD3: 0)")
     need(not a.bc_filter or a.bc_weight > 0, "agent.bc_filter",
          "filters the demonstrator's regression: needs agent.bc_weight > 0")
+    need(1 <= a.bc_filter_from <= cfg.env.n_levels, "agent.bc_filter_from",
+         f"must lie in [1, {cfg.env.n_levels}] (a curriculum stage)")
+    need(a.bc_filter_from == 1 or a.bc_filter, "agent.bc_filter_from",
+         "is the stage from which agent.bc_filter applies: needs agent.bc_filter=true")
     d = a.actor_lr_decay
     need(len(d) in (0, 3), "agent.actor_lr_decay",
          "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")

@@ -253,6 +253,8 @@ class SAC:
             err = jnp.sum((jnp.tanh(mu) - batch["label"][:, T - 1]) ** 2, -1)
             if q_filter:  # Q-filter (Nair et al. 2018): imitate only where the critics prefer it
                 keep = sg(jnp.minimum(out[6], out[7]) > min_q_pi).astype(err.dtype)
+                if "stage" in batch:  # the trainer's stage (agent.bc_filter_from > 1)
+                    keep = jnp.where(batch["stage"] >= self.cfg.bc_filter_from, keep, 1.0)
                 loss_bc = jnp.sum(keep * err) / err.shape[0]
                 aux["bc_kept"] = jnp.mean(keep)
             else:

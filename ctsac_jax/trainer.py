@@ -237,6 +237,8 @@ class Trainer:
             def one(a_state, k):
                 k1, k2 = jax.random.split(k)
                 batch = rb_mod.sample(ts.replay, k1, c.agent.batch_size, span, self._window)
+                if c.agent.bc_filter and c.agent.bc_filter_from > 1:
+                    batch = dict(batch, stage=ts.cur.stage)
                 a_state, aux = self.agent.update(a_state, batch, k2, alpha)
                 return a_state, {kk: aux[kk] for kk in self.loss_keys}
 

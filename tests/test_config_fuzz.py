@@ -35,6 +35,7 @@ OUT_OF_RANGE = {
     "agent.reward_scale": ["0", "-2"], "agent.td3_hidden": ["", "0", "800,-1"],
     "agent.bc_weight": ["-1", "1"],  # 1: the labels need env.progress_path, off in BASE
     "agent.bc_filter": ["true"],  # needs agent.bc_weight > 0, 0 in BASE
+    "agent.bc_filter_from": ["0", "7", "3"],  # 3: needs agent.bc_filter, off in BASE
     "agent.actor_avg": ["-0.1", "1"], "agent.actor_lr_decay": ["1", "2,1,0.5", "1,2,0", "1,2,3,4"],
     "agent.td3_policy_noise": ["-0.1"], "agent.td3_noise_clip": ["-0.5"],
     "agent.td3_expl_noise": ["1", "-1,0.1", "1,0.1,0"], "agent.td3_expl_decay_steps": ["0"],

@@ -184,6 +184,14 @@ def test_the_q_filter_keeps_the_labels_the_critics_prefer():
     assert float(aux1["loss_bc"]) == pytest.approx(float(np.sum(keep * err) / B), rel=1e-5)
     for k in ("loss_v", "loss_q", "loss_pi", "entropy"):
         assert float(aux1[k]) == pytest.approx(float(aux0[k]), rel=1e-6), k
+    # agent.bc_filter_from: before that stage every label counts, from it on the filter
+    late = SAC(base.__class__(**{**base.__dict__, "bc_filter": True, "bc_filter_from": 4}), D)
+    for stage, want in ((3, np.ones(B)), (4, keep), (5, keep)):
+        staged = dict(batch, stage=jnp.int32(stage))
+        _, aux2 = late._losses(st.actor, st.critic, st, staged, key, alpha)
+        assert float(aux2["bc_kept"]) == pytest.approx(want.mean()), stage
+        assert float(aux2["loss_bc"]) == pytest.approx(float(np.sum(want * err) / B),
+                                                       rel=1e-5), stage
 
 
 @pytest.mark.fault
@@ -195,3 +203,31 @@ def test_bc_weight_is_checked():
         C.validate(C.apply_overrides(cfg, ["agent.bc_weight=-1", "env.progress_path=true"]))
     with pytest.raises(ConfigError, match="agent.bc_filter: filters"):
         C.validate(C.apply_overrides(cfg, ["agent.bc_filter=true"]))
+    ok = ["agent.bc_weight=1", "env.progress_path=true"]
+    with pytest.raises(ConfigError, match="agent.bc_filter_from: is the stage"):
+        C.validate(C.apply_overrides(cfg, ok + ["agent.bc_filter_from=4"]))
+    with pytest.raises(ConfigError, match=r"agent.bc_filter_from: must lie in \[1, 6\]"):
+        C.validate(C.apply_overrides(cfg, ok + ["agent.bc_filter=true", "agent.bc_filter_from=7"]))
+    C.validate(C.apply_overrides(cfg, ok + ["agent.bc_filter=true", "agent.bc_filter_from=4"]))
+
+
+def test_the_trainer_gives_the_q_filter_its_stage(tmp_path):
+    """agent.bc_filter_from=2: in stage 1 every label is kept, in stage 2 the filter decides."""
+    from ctsac_jax.trainer import Trainer
+
+    cfg = C.validate(C.apply_overrides(C.load("smoke"), [
+        "env.progress_path=true", "agent.bc_weight=1", "agent.bc_filter=true",
+        "agent.bc_filter_from=2", f"train.run_dir={tmp_path}"]))
+    tr = Trainer(cfg)
+    ts = tr.init(jax.random.PRNGKey(0))
+    chunk = jax.jit(tr.chunk)
+    kept = {}
+    for stage in (1, 1, 2, 2):
+        ts = ts.replace(cur=ts.cur.replace(stage=jnp.asarray(stage, ts.cur.stage.dtype)))
+        ts, st = chunk(ts, tr.bank)
+        st = jax.device_get(st)
+        if st["n_updates"] > 0:
+            kept.setdefault(stage, []).append(float(st["bc_kept"]) / float(st["n_updates"]))
+    assert kept[1] and kept[2], kept
+    assert all(k == pytest.approx(1.0) for k in kept[1]), kept
+    assert all(k < 0.99 for k in kept[2]), kept
