@@ -30,7 +30,10 @@ def get_config() -> Config:
                                      batch_size=128, lr=1e-3, temperature="learned",
                                      alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
                                      n_step=3)),
-        curriculum=CurriculumConfig(mode="review"),
+        # stop_rate 0.9, not the paper's 0.95: at window 100 the sound test cannot show 0.95
+        # (100 successes of 100 have p = 0.0059 > 0.005), so the run could never finish stage 6
+        # (docs/LEVEL3.md section 23); 0.9 needs 98 of 100 at the stage's first test
+        curriculum=CurriculumConfig(mode="review", stop_rate=0.9),
         train=TrainConfig(num_envs=16, replay_capacity=64_000, update_every=1, grad_steps=1,
                           learning_starts=2560, total_env_steps=50_000_000, max_minutes=9.0,
                           chunk_rounds=100, checkpoint_every=10, expert_robots=ours.expert_robots(16),

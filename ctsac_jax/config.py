@@ -217,6 +217,27 @@ def apply_overrides(cfg: Config, overrides) -> Config:
     return cfg
 
 
+def least_window(rate: float, false_pass: float) -> int:
+    """The fewest episodes a window needs for estimate="bound" to pass `rate` at all: the first
+    window of a stage passes at best with all its episodes successful, whose probability at
+    success `rate` is rate^window; the test needs it <= false_pass / 2. 0 for rate 1 (never)."""
+    return math.ceil(math.log(false_pass / 2) / math.log(rate)) if rate < 1 else 0
+
+
+def stop_note(cfg: "Config") -> str | None:
+    """A line for the user where the last stage's stop test (curriculum.stop_rate) can never
+    pass at curriculum.window (estimate="bound"): the run then ends at its budget only."""
+    c = cfg.curriculum
+    if c.estimate != "bound" or c.mode == "none" or c.stop_rate ** c.window <= c.false_pass / 2:
+        return None
+    need = least_window(c.stop_rate, c.false_pass)
+    return (f"note: the last stage's stop test cannot pass: at curriculum.window={c.window} even "
+            f"{c.window} successes of {c.window} are too likely at curriculum.stop_rate="
+            f"{c.stop_rate:g} (p = {c.stop_rate ** c.window:.4f} > {c.false_pass / 2:g}); "
+            f"training ends at its budget" + (f" (a window of at least {need} episodes, all of "
+                                               f"them successes, could pass it)" if need else ""))
+
+
 def validate(cfg: Config) -> Config:
     validate_env(cfg.env)
     a, c, t = cfg.agent, cfg.curriculum, cfg.train
@@ -294,9 +315,7 @@ def validate(cfg: Config) -> Config:
     need(c.estimate in ("bound", "rate"), "curriculum.estimate", "must be 'bound' or 'rate'")
     need(0 < c.false_pass < 1, "curriculum.false_pass", "must lie in (0, 1)")
     if c.estimate == "bound" and c.mode != "none":
-        # The first window of a stage passes at best with all its episodes successful, whose
-        # probability at success beta is beta^window; the test needs it <= false_pass / 2.
-        least = math.ceil(math.log(c.false_pass / 2) / math.log(c.beta)) if c.beta < 1 else 0
+        least = least_window(c.beta, c.false_pass)
         need(c.beta < 1 and c.beta ** c.window <= c.false_pass / 2, "curriculum.window",
              f"with curriculum.estimate='bound' no window of this size can ever pass "
              f"curriculum.beta={c.beta:g} at curriculum.false_pass={c.false_pass:g} (even all "

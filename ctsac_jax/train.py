@@ -93,6 +93,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     say(f"backend: {jax.default_backend()} ({jax.devices()[0].device_kind}); "
         f"{cfg.train.num_envs} robots, {cfg.agent.network} embed {cfg.agent.embed}, "
         f"curriculum {cfg.curriculum.mode}")
+    if config_mod.stop_note(cfg):
+        say(config_mod.stop_note(cfg))
     t = time.time()
     n_dev = config_mod.device_count(cfg)
     mesh = parallel.make_mesh(n_dev) if n_dev > 1 else None  # one device: the plain program

@@ -254,6 +254,21 @@ def test_config_fields_are_checked():
         C.validate(C.apply_overrides(base, ["curriculum.beta=1"]))
 
 
+def test_a_stop_test_that_cannot_pass_is_told():
+    """At window 100 the sound test cannot show 0.95 (0.95^100 = 0.0059 > 0.005): the run says
+    so; 0.948^100 = 0.0048 can pass; estimate="rate" has no such limit. configs/cpu.py can."""
+    base = C.Config()
+    note = C.stop_note(C.apply_overrides(base, ["curriculum.stop_rate=0.95"]))
+    assert note and "window=100" in note and "p = 0.0059" in note and "at least 104" in note
+    assert C.stop_note(C.apply_overrides(base, ["curriculum.stop_rate=0.948"])) is None
+    assert C.stop_note(C.apply_overrides(base, ["curriculum.stop_rate=0.95",
+                                                "curriculum.estimate=rate"])) is None
+    assert C.stop_note(C.apply_overrides(base, ["curriculum.stop_rate=0.95",
+                                                "curriculum.window=104"])) is None
+    assert C.stop_note(C.load("cpu")) is None and C.stop_note(C.load("ctsac_gpu")) is None
+    assert C.least_window(0.95, 0.01) == 104 and C.least_window(0.8, 0.01) == 24
+
+
 def test_configs_choose_the_rules():
     assert (PAPER.estimate, PAPER.newest_level, PAPER.window, PAPER.beta) == (
         "bound", False, 100, 0.8)
