@@ -207,6 +207,11 @@ class Checkpointer:
     def latest(self):
         return self.mngr.latest_step()
 
+    def resumable(self) -> bool:
+        """Whether some step holds a training state with its progress (what restore needs;
+        a policy-only step does not): read from the folders, without building a state."""
+        return any(self._progress(s) is not None for s in self.mngr.all_steps())
+
     def _progress(self, step: int):
         """The step's progress, or None where the step cannot be resumed from. Checkpoints
         written before the progress became an item kept it in progress_{step}.json, saved

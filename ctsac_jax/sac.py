@@ -228,8 +228,8 @@ class SAC:
         segs = [seg, seg2, seg, seg, seg, seg]
         train = [True, False, True, True, False, False]
         q_filter = self.cfg.bc_weight > 0 and self.cfg.bc_filter
+        label = batch["label"][:, T - 1] if self.cfg.bc_weight > 0 else None  # at the learned step
         if q_filter:  # both critics, frozen, at the demonstrator's action in the policy's place
-            label = batch["label"][:, T - 1]
             x += [with_a(acts.at[:, -1].set(label))] * 2
             nets += [sg(pick(1)), sg(pick(2))]
             segs += [seg, seg]
@@ -250,7 +250,7 @@ class SAC:
         aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),
                    q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))
         if self.cfg.bc_weight > 0:  # the demonstrator's action at the learned step (config.py)
-            err = jnp.sum((jnp.tanh(mu) - batch["label"][:, T - 1]) ** 2, -1)
+            err = jnp.sum((jnp.tanh(mu) - label) ** 2, -1)
             if q_filter:  # Q-filter (Nair et al. 2018): imitate only where the critics prefer it
                 keep = sg(jnp.minimum(out[6], out[7]) > min_q_pi).astype(err.dtype)
                 if "stage" in batch:  # the trainer's stage (agent.bc_filter_from > 1)

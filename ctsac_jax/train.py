@@ -95,6 +95,14 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
         f"curriculum {cfg.curriculum.mode}")
     if config_mod.stop_note(cfg):
         say(config_mod.stop_note(cfg))
+    if resume:  # refused before the bank is built or loaded
+        probe = Checkpointer(run_dir)
+        ok = probe.resumable()
+        probe.close()
+    if resume and not ok:
+        raise SystemExit(f"error: --resume {run_dir}: no checkpoint there holds a training "
+                         f"state with its progress (a policy-only folder evaluates and exports, "
+                         f"it does not resume)")
     t = time.time()
     n_dev = config_mod.device_count(cfg)
     mesh = parallel.make_mesh(n_dev) if n_dev > 1 else None  # one device: the plain program

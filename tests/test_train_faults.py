@@ -358,3 +358,28 @@ def test_restore_skips_a_step_without_its_progress(tmp_path):
     got, progress, step = ck.restore(state)
     assert (step, progress) == (2, {"chunks": 2}) and float(got["w"][0]) == 2.0
     ck.close()
+
+
+@pytest.mark.fault
+def test_resume_without_a_training_state_is_refused_before_the_bank(tmp_path):
+    """A run folder whose checkpoints hold a policy only (as evaluate's and export's folders
+    do): --resume refuses in one line, before the world bank is built or loaded."""
+    from ctsac_jax.checkpoint import Checkpointer
+
+    run = tmp_path / "run"
+    run.mkdir()
+    with open(run / "config.json", "w") as f:
+        json.dump(C.to_dict(C.load("smoke")), f)
+    ck = Checkpointer(str(run))
+    ck.save(3, None, {}, policy={"w": np.zeros(2, np.float32)})
+    assert not ck.resumable()
+    ck.close()
+    p = subprocess.run([sys.executable, "-m", "ctsac_jax.train", "--resume", str(run)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode != 0
+    assert "no checkpoint there holds a training state" in p.stderr + p.stdout
+    assert "world bank" not in p.stdout and "Traceback" not in p.stderr
+    ck = Checkpointer(str(run))
+    ck.save(4, {"w": np.zeros(2, np.float32)}, {"chunks": 1})
+    assert ck.resumable()
+    ck.close()
