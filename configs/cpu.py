@@ -12,7 +12,9 @@ Measured on this machine (docs/LEVEL3.md, 2026-12-18): level 3 passed under the 
 one-step targets. The progress memory (env.obs_progress_memory: the distance beyond the
 episode's closest approach to the goal and the time since it; section 20, 2026-12-20): stage 4
 at 284,800 and 289,600 env steps (seeds 1 and 2, 9-minute runs) where the same machine
-without it had not passed level 3 in 435,200 (seed 1) and passed it at 361,600 (seed 2)."""
+without it had not passed level 3 in 435,200 (seed 1) and passed it at 361,600 (seed 2).
+The curriculum's window of 200 (section 23, 2026-12-21): stage 4 at 249,600 and 284,800 env
+steps in the same seeds' 9-minute runs (323 s and 440 s)."""
 
 from ctsac_jax.config import AgentConfig, Config, CurriculumConfig, TrainConfig
 from envs.config import EnvConfig
@@ -30,10 +32,14 @@ def get_config() -> Config:
                                      batch_size=128, lr=1e-3, temperature="learned",
                                      alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
                                      n_step=3)),
-        # stop_rate 0.9, not the paper's 0.95: at window 100 the sound test cannot show 0.95
-        # (100 successes of 100 have p = 0.0059 > 0.005), so the run could never finish stage 6
-        # (docs/LEVEL3.md section 23); 0.9 needs 98 of 100 at the stage's first test
-        curriculum=CurriculumConfig(mode="review", stop_rate=0.9),
+        # (docs/LEVEL3.md section 23) window 200, not the original code's 100: at 100 the sound
+        # test's bar (91 of 100 at a stage's first test, 96 at its fortieth) passes a stage
+        # whose episodes succeed at 0.87 within 2,000 of them with probability 0.42 and leaves
+        # it unpassed after 100,000 with 0.49; at 200 (175 of 200, then 184) 0.90 and 0.003,
+        # while a stage at 0.8 still passes with <= 1 % (scripts/stage_lottery.py). stop_rate
+        # 0.9, not the paper's 0.95: at window 100 the test could not show 0.95 at all
+        # (0.95^100 > 0.005); at 200 it needs 198 of 200 for 0.95, 191 for 0.9.
+        curriculum=CurriculumConfig(mode="review", window=200, stop_rate=0.9),
         train=TrainConfig(num_envs=16, replay_capacity=64_000, update_every=1, grad_steps=1,
                           learning_starts=2560, total_env_steps=50_000_000, max_minutes=9.0,
                           chunk_rounds=100, checkpoint_every=10, expert_robots=ours.expert_robots(16),
