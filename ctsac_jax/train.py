@@ -93,16 +93,17 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     say(f"backend: {jax.default_backend()} ({jax.devices()[0].device_kind}); "
         f"{cfg.train.num_envs} robots, {cfg.agent.network} embed {cfg.agent.embed}, "
         f"curriculum {cfg.curriculum.mode}")
-    if config_mod.stop_note(cfg):
-        say(config_mod.stop_note(cfg))
-    if resume:  # refused before the bank is built or loaded
+    note = config_mod.stop_note(cfg)
+    if note:
+        say(note)
+    if resume:  # refused before the bank is built or loaded (closed: run's own one comes later)
         probe = Checkpointer(run_dir)
         ok = probe.resumable()
         probe.close()
-    if resume and not ok:
-        raise SystemExit(f"error: --resume {run_dir}: no checkpoint there holds a training "
-                         f"state with its progress (a policy-only folder evaluates and exports, "
-                         f"it does not resume)")
+        if not ok:
+            raise SystemExit(f"error: --resume {run_dir}: no checkpoint there holds a training "
+                             f"state with its progress (a policy-only folder evaluates and "
+                             f"exports, it does not resume)")
     t = time.time()
     n_dev = config_mod.device_count(cfg)
     mesh = parallel.make_mesh(n_dev) if n_dev > 1 else None  # one device: the plain program
