@@ -224,11 +224,18 @@ def least_window(rate: float, false_pass: float) -> int:
     return math.ceil(math.log(false_pass / 2) / math.log(rate)) if rate < 1 else 0
 
 
+def window_can_pass(rate: float, window: int, false_pass: float) -> bool:
+    """Whether a window of `window` episodes, all successful, passes the test of "success <=
+    rate" (estimate="bound"); least_window is the fewest for which it does."""
+    return rate < 1 and rate ** window <= false_pass / 2
+
+
 def stop_note(cfg: "Config") -> str | None:
     """A line for the user where the last stage's stop test (curriculum.stop_rate) can never
     pass at curriculum.window (estimate="bound"): the run then ends at its budget only."""
     c = cfg.curriculum
-    if c.estimate != "bound" or c.mode == "none" or c.stop_rate ** c.window <= c.false_pass / 2:
+    if c.estimate != "bound" or c.mode == "none" or window_can_pass(c.stop_rate, c.window,
+                                                                    c.false_pass):
         return None
     need = least_window(c.stop_rate, c.false_pass)
     return (f"note: the last stage's stop test cannot pass: at curriculum.window={c.window} even "
@@ -316,7 +323,7 @@ def validate(cfg: Config) -> Config:
     need(0 < c.false_pass < 1, "curriculum.false_pass", "must lie in (0, 1)")
     if c.estimate == "bound" and c.mode != "none":
         least = least_window(c.beta, c.false_pass)
-        need(c.beta < 1 and c.beta ** c.window <= c.false_pass / 2, "curriculum.window",
+        need(window_can_pass(c.beta, c.window, c.false_pass), "curriculum.window",
              f"with curriculum.estimate='bound' no window of this size can ever pass "
              f"curriculum.beta={c.beta:g} at curriculum.false_pass={c.false_pass:g} (even all "
              f"successes are too likely at beta); "
