@@ -3,6 +3,7 @@ PNG training curves in the run folder."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import struct
@@ -277,8 +278,23 @@ def truncate_events(tb_dir: str, last_step: int):
 
 
 def read_jsonl(path: str):
-    with open(path) as f:
+    with (gzip.open(path, "rt") if path.endswith(".gz") else open(path)) as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+def metrics_path(run: str) -> str:
+    """RUN/metrics.jsonl, else RUN/metrics.jsonl.gz: the committed runs under docs/runs keep
+    theirs compressed (a seventh of the size; the device tool sends at most 64 MiB of working
+    tree). A path to a .jsonl or .jsonl.gz file is returned as it is."""
+    if run.endswith((".jsonl", ".jsonl.gz")):
+        return run
+    plain = os.path.join(run, "metrics.jsonl")
+    return plain + ".gz" if not os.path.exists(plain) and os.path.exists(plain + ".gz") else plain
+
+
+def read_metrics(run: str) -> list[dict]:
+    """A run's chunk records (metrics.jsonl or metrics.jsonl.gz, see metrics_path)."""
+    return read_jsonl(metrics_path(run))
 
 
 def plot_curves(run_dir: str, out: str | None = None) -> str:
@@ -287,7 +303,7 @@ def plot_curves(run_dir: str, out: str | None = None) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    recs = read_jsonl(os.path.join(run_dir, "metrics.jsonl"))
+    recs = read_metrics(run_dir)
     out = out or os.path.join(run_dir, "curves.png")
     x = np.array([r["env_steps"] for r in recs], float)
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))

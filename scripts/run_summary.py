@@ -5,7 +5,7 @@ success in blocks of chunks, the outcome rates over the last chunks of the final
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3]
 
-RUN_DIR holds metrics.jsonl (and summary.json, whose stage times are printed if present)."""
+RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed if present)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,16 @@ import json
 import os
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ctsac_jax.runlog import read_metrics  # noqa: E402
+
 # Fields that measure the machine, not the run: two runs of the same computation differ there.
 CLOCK = ("time_s", "wall_s")
 
 
 def records(run: str):
-    with open(os.path.join(run, "metrics.jsonl")) as f:
-        return [json.loads(line) for line in f if line.strip()]
+    return read_metrics(run)
 
 
 def level_blocks(recs, level: int, block: int):

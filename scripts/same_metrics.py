@@ -7,15 +7,16 @@ sections 16-18: the same seed and code on two hosts; runs paired up to a change)
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ctsac_jax.runlog import read_metrics  # noqa: E402
+
 
 def records(run: str) -> list[dict]:
-    path = run if run.endswith(".jsonl") else os.path.join(run, "metrics.jsonl")
-    with open(path) as f:
-        return [json.loads(line) for line in f]
+    return read_metrics(run)
 
 
 CLOCK = ("time_s", "val/seconds")

@@ -1,4 +1,4 @@
-"""The validations of a run, one row each (from RUN/metrics.jsonl): env steps, val SR and
+"""The validations of a run, one row each (from RUN/metrics.jsonl or .gz): env steps, val SR and
 test SR with the six test worlds' SR, for the run's policy and, with agent.actor_avg, for the
 live actor beside it (live/...), and how often a test world's outcome flipped between
 successive validations (a world "flips" when its SR moves by 0.5 or more), and the mean of
@@ -9,17 +9,19 @@ that runs of different lengths are compared at equal env steps.
 """
 
 import argparse
-import json
 import os
 import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ctsac_jax.runlog import read_metrics  # noqa: E402
 
 WORLDS = [f"T{i}" for i in range(1, 7)]
 
 
 def rows(run_dir: str, prefix: str = "", steps: int | None = None):
     out = []
-    for line in open(os.path.join(run_dir, "metrics.jsonl")):
-        r = json.loads(line)
+    for r in read_metrics(run_dir):
         if prefix + "val/success" in r and (steps is None or r["env_steps"] <= steps):
             out.append(dict(env_steps=r["env_steps"], val=r[prefix + "val/success"],
                             test=r[prefix + "test/success"],

@@ -1,0 +1,44 @@
+"""The runs committed under docs/runs keep metrics.jsonl compressed (metrics.jsonl.gz): the
+scripts that read a run folder give the same output from either file, and a folder holding
+both (a run still writing) is read from the plain one."""
+
+import gzip
+import os
+import shutil
+import subprocess
+import sys
+
+from ctsac_jax.runlog import metrics_path, read_metrics
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN = os.path.join(ROOT, "docs", "runs", "cpu_30min_w200_20261221_seed3")
+
+
+def script(name, *args):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "scripts", name), *args],
+                          capture_output=True, text=True, check=True).stdout
+
+
+def test_scripts_read_the_compressed_file_as_the_plain_one(tmp_path):
+    plain, packed = tmp_path / "plain", tmp_path / "packed"
+    plain.mkdir()
+    packed.mkdir()
+    shutil.copy(os.path.join(RUN, "metrics.jsonl.gz"), packed)
+    with gzip.open(os.path.join(RUN, "metrics.jsonl.gz"), "rb") as f:
+        (plain / "metrics.jsonl").write_bytes(f.read())
+    recs = read_metrics(str(packed))
+    assert len(recs) > 100 and recs == read_metrics(str(plain))
+    for name, args in (("run_summary.py", ["--steps", "200000"]), ("val_table.py", [])):
+        a = script(name, str(plain), *args)
+        assert a and a == script(name, str(packed), *args), name
+    out = script("same_metrics.py", str(plain), str(packed))
+    assert f"identical over {len(recs)} chunks" in out, out
+
+
+def test_a_folder_with_both_files_is_read_from_the_plain_one(tmp_path):
+    with gzip.open(tmp_path / "metrics.jsonl.gz", "wt") as f:
+        f.write('{"env_steps": 1}\n')
+    assert metrics_path(str(tmp_path)).endswith(".gz")
+    (tmp_path / "metrics.jsonl").write_text('{"env_steps": 2}\n')
+    assert metrics_path(str(tmp_path)).endswith("metrics.jsonl")
+    assert read_metrics(str(tmp_path)) == [{"env_steps": 2}]
