@@ -5,7 +5,8 @@ success in blocks of chunks, the outcome rates over the last chunks of the final
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3]
 
-RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed if present)."""
+RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed
+if present)."""
 
 from __future__ import annotations
 
