@@ -27,6 +27,7 @@ import time
 
 from ctsac_jax import config as config_mod
 from ctsac_jax.config import Config, ConfigError
+from ctsac_jax.stop_request import StopRequest, alive
 
 SWEEPABLE = ("agent.lr", "agent.tau", "agent.gamma", "agent.reward_scale", "agent.alpha0",
              "agent.target_entropy") + tuple(f"env.lambda{i}" for i in range(1, 8)) + (
@@ -158,6 +159,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
              for i in range(len(cfgs))]
     files = [open(os.path.join(d, "metrics.jsonl"), "w") for d in dirs]
     status = "budget"
+    stop = StopRequest().__enter__()  # a signal read between chunks (ctsac_jax/stop_request.py)
     try:
         while True:
             ts, st = compiled(ts, tr.bank)
@@ -190,6 +192,9 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
                 + " ".join(str(r[-1]["stage"]) for r in recs) + "  window SR "
                 + " ".join(f"{r[-1]['window_success_rate']:.2f}" for r in recs))
             finished = np.asarray(st["finished"]) > 0
+            if stop:
+                status = "interrupted"
+                break
             if finished.all():
                 status = "curriculum complete"
                 break
@@ -200,8 +205,13 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
                 break
     except KeyboardInterrupt:
         status = "interrupted"
+    finally:
+        stop.__exit__(None, None, None)
     for f in files:
         f.close()
+    if not alive(ts):  # the second signal landed after a chunk took the state, before its result
+        raise SystemExit("interrupted twice: stopped at once, the chunk in flight lost; no "
+                         "policy written (metrics.jsonl holds the logged chunks)")
     actors = jax.device_get(tr.agent.eval_params(ts.agent))  # the averaged actor if on
     finished = np.asarray(jax.device_get(ts.cur.finished))
     out = []

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import time
 
@@ -27,6 +26,7 @@ from ctsac_jax import config as config_mod, host_info, parallel, xla_cache
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
 from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves, truncate_events
+from ctsac_jax.stop_request import StopRequest, alive
 
 
 def truncate_metrics(path: str, chunks: int):
@@ -42,12 +42,6 @@ def truncate_metrics(path: str, chunks: int):
     with open(path + ".tmp", "w") as f:
         f.writelines(lines[:chunks])
     os.replace(path + ".tmp", path)
-
-
-def _terminate_as_interrupt(signum, frame):
-    """SIGTERM (a scheduler's preemption, `kill`) ends the run as Ctrl-C does: the loop stops
-    after the chunk in flight, the last state is checkpointed and the summary written."""
-    raise KeyboardInterrupt
 
 
 def _new_run_dir(cfg: Config) -> str:
@@ -180,7 +174,9 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                        jax.device_get(parallel.local(trainer.agent.eval_params(ts_.agent))),
                        chunks)
 
-    old_term = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    # SIGTERM or Ctrl-C: the loop stops after the chunk in flight, the last state is
+    # checkpointed and the summary written; a second one stops at once
+    stop = StopRequest(quiet=quiet).__enter__()
     try:
         while True:
             t_chunk = time.time()
@@ -210,7 +206,8 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
                 last_good = progress["chunks"]
             if cfg.train.snapshot_every and progress["chunks"] % cfg.train.snapshot_every == 0:
                 snapshot(ts, progress["chunks"])
-            if status == "interrupted":
+            if stop or status == "interrupted":
+                status = "interrupted"
                 break
             if st["finished"] > 0:
                 status = "curriculum complete"
@@ -236,8 +233,13 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
     except KeyboardInterrupt:
         status = "interrupted"
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        stop.__exit__(None, None, None)
     log.close()
+    if not alive(ts):  # the second signal landed after a chunk took the state, before its result
+        where = (f"the last checkpoint is {ckpt.latest()} in {ckpt.dir}"
+                 if ckpt.latest() is not None else "no checkpoint was written")
+        ckpt.close()
+        raise SystemExit(f"interrupted twice: stopped at once, the chunk in flight lost; {where}")
     if last_good != progress["chunks"]:
         save(ts, progress["chunks"])
     ckpt.close()
