@@ -248,18 +248,17 @@ class Checkpointer:
             progress = self._progress(s)
             if progress is None:
                 continue
-            try:
+            # Compared before orbax reads an array: a read of arrays whose shapes differ fails,
+            # and its unfinished tasks then print hundreds of lines of asyncio tracebacks
+            # around the one-line refusal (a resume with another train.expert_robots did).
+            diff = state_difference(os.path.join(self.dir, str(s), "state"), like)
+            if diff is None:  # the same arrays (or metadata that cannot tell): orbax decides
                 return self._restore_item(s, "state", like, sharding), progress, s
-            except CheckpointError as e:
-                diff = state_difference(os.path.join(self.dir, str(s), "state"), like)
-                if diff is None:
-                    raise
-                raise CheckpointError(
-                    f"checkpoint {s} holds a training state of another shape than this "
-                    f"trainer's (written by another version of ctsac-jax or another config: "
-                    f"{diff}), so it cannot be resumed; its policy item still loads, evaluates "
-                    f"and exports (python -m ctsac_jax.evaluate RUN, ctsac-export RUN)",
-                    e.reason) from None
+            raise CheckpointError(
+                f"checkpoint {s} holds a training state of another shape than this "
+                f"trainer's (written by another version of ctsac-jax or another config: "
+                f"{diff}), so it cannot be resumed; its policy item still loads, evaluates "
+                f"and exports (python -m ctsac_jax.evaluate RUN, ctsac-export RUN)", diff)
         what = "no checkpoint" if step is None else f"checkpoint {step} holds no"
         raise FileNotFoundError(f"{what} training state with its progress in {self.dir}")
 

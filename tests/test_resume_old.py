@@ -47,9 +47,19 @@ def test_a_state_of_another_shape_is_named_in_one_line(trainer_and_state, tmp_pa
                 f"({cfg.train.num_envs},) here)")
     run = _write(tmp_path / "run", cfg, sd, tr.agent.policy_params(jax.device_get(ts.agent)))
     ck = Checkpointer(run)
+    real, read = ck.mngr.restore, []
+
+    def spy(step, args=None, **kw):  # the items orbax is asked to read
+        read.extend(args.keys())
+        return real(step, args=args, **kw)
+
+    ck.mngr.restore = spy
     with pytest.raises(CheckpointError) as e:
         ck.restore(ts, sharding=tr.state_sharding())
     ck.close()
+    # told from the metadata, before any array is read: a failed read of arrays whose shapes
+    # differ leaves orbax tasks that print hundreds of lines of tracebacks around the message
+    assert "state" not in read and "progress" in read, read
     msg = str(e.value)
     assert "\n" not in msg and want in msg, msg
     assert "cannot be resumed" in msg and "policy item still loads, evaluates and exports" in msg
