@@ -2,6 +2,9 @@
 (train.expert_robots): it reaches goals behind walls, and the trainer stores its actions while
 the curriculum counts only the policy's robots."""
 
+import os
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +16,10 @@ from envs import expert
 from envs.config import EnvConfig
 from envs.nav_env import NavEnv
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                "scripts"))
+import level_success  # noqa: E402  (the demonstrator's rollout lives there)
+
 
 @pytest.fixture(scope="module")
 def field_bank():
@@ -23,32 +30,9 @@ def field_bank():
 
 
 def _roll(cfg, bank, worlds, runs, steps):
-    env = NavEnv(cfg, bank, episode_steps=steps)
-    world = jnp.repeat(jnp.asarray(worlds), runs)
+    world = np.repeat(np.asarray(worlds), runs)
     keys = jax.random.split(jax.random.PRNGKey(3), len(world))
-
-    @jax.jit
-    def roll(world, keys):
-        st = jax.vmap(lambda k, w: env.reset_with(bank, k, world=w))(keys, world)
-
-        def body(c, _):
-            st, out = c
-            a = jax.vmap(lambda s: expert.action(cfg, bank, s))(st.pipeline_state)
-            nx = jax.vmap(lambda s, a: env.step_with(bank, s, a, auto_reset=False))(st, a)
-            m = nx.metrics
-            new = (nx.done > 0) & (out[:, 3] == 0)
-            rec = jnp.stack([m["success"], m["collision"], m["timeout"], jnp.ones_like(m["success"])], -1)
-            out = jnp.where(new[:, None], rec, out)
-            frozen = out[:, 3] > 0
-            st = jax.tree.map(lambda a, b: jnp.where(
-                frozen.reshape((-1,) + (1,) * (a.ndim - 1)) & ~new.reshape(
-                    (-1,) + (1,) * (a.ndim - 1)), a, b), st, nx)
-            return (st, out), None
-
-        (_, out), _ = jax.lax.scan(body, (st, jnp.zeros((len(world), 4))), None, length=steps)
-        return out
-
-    return np.asarray(roll(world, keys))
+    return level_success.expert_outcomes(cfg, bank, world, keys, steps)
 
 
 @pytest.mark.slow
