@@ -159,7 +159,8 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
              for i in range(len(cfgs))]
     files = [open(os.path.join(d, "metrics.jsonl"), "w") for d in dirs]
     status = "budget"
-    stop = StopRequest().__enter__()  # a signal read between chunks (ctsac_jax/stop_request.py)
+    # a signal read between chunks (ctsac_jax/stop_request.py)
+    stop = StopRequest(quiet=quiet).__enter__()
     try:
         while True:
             ts, st = compiled(ts, tr.bank)

@@ -273,11 +273,12 @@ def test_nan_stops_training_naming_it_and_keeps_the_last_good_checkpoint(
         np.testing.assert_array_equal(x, y)
 
 
-def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch):
+def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch, capsys):
     """The sweep checks its chunks as train.run does: a NaN reward weight given to agent 1
     before chunk 2 stops the sweep after that chunk with one line naming the agent, the first
     non-finite quantity (its rewards) and the env step where it appeared; chunk 2 is logged
-    for no agent."""
+    for no agent. A SIGTERM in that chunk (the sweep stops at the NaN first) prints nothing
+    in a quiet sweep."""
     from ctsac_jax import sweep
 
     calls = []
@@ -293,6 +294,9 @@ def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch):
                     w = dict(ts.reward_w)
                     w["lambda7"] = w["lambda7"].at[1].set(np.nan)
                     ts = ts.replace(reward_w=w)
+                    out = compiled(ts, bank)
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    return out
                 return compiled(ts, bank)
             return call
 
@@ -309,6 +313,7 @@ def test_a_nan_in_one_agent_stops_a_sweep_naming_it(tmp_path, monkeypatch):
     at = int(msg.split(" at ")[1].split(" env steps")[0].replace(",", ""))
     assert CHUNK < at <= 2 * CHUNK, msg
     assert f"in agent_01 ({cfgs[1][0]}); sweep stopped" in msg, msg
+    assert "SIGTERM" not in capsys.readouterr().err
     for agent in ("agent_00", "agent_01"):
         assert len(open(tmp_path / "sw" / agent / "metrics.jsonl").readlines()) == 1
 
