@@ -30,8 +30,15 @@ AXIS = "robots"
 # How long one process waits for the others at a join point (start, the first chunk, the
 # shutdown barrier). jax's defaults (300 s; 30 s for a gloo context, not settable) were too
 # short on a loaded 2-core machine, where one process can compile minutes after the other
-# (issue 26); a dead process is still found by the heartbeat (100 s), not by these.
+# (issue 26); a dead process is found by the heartbeat, not by these.
 SYNC_TIMEOUT_S = int(os.environ.get("CTSAC_SYNC_TIMEOUT_S", "1800"))
+# How long the coordinator waits for a process's heartbeat before it stops the whole job. jax's
+# 100 s was too short on CI's loaded 2-core machine (2026-12-21: both tasks reported "stopped
+# sending heartbeats" while one compiled, i.e. the coordinator's process stalled > 100 s; the same
+# message comes from SIGSTOPping process 0 longer than the timeout:
+# scripts/two_hosts_under_load.py --pause 0). The price: a process that dies silently is found
+# after this long.
+HEARTBEAT_TIMEOUT_S = int(os.environ.get("CTSAC_HEARTBEAT_TIMEOUT_S", "600"))
 
 
 def initialize() -> bool:
@@ -49,11 +56,13 @@ def initialize() -> bool:
             coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
             num_processes=int(os.environ["JAX_NUM_PROCESSES"]),
             process_id=int(os.environ["JAX_PROCESS_ID"]),
-            initialization_timeout=SYNC_TIMEOUT_S, shutdown_timeout_seconds=SYNC_TIMEOUT_S)
+            initialization_timeout=SYNC_TIMEOUT_S, shutdown_timeout_seconds=SYNC_TIMEOUT_S,
+            heartbeat_timeout_seconds=HEARTBEAT_TIMEOUT_S)
         return True
     if os.environ.get("CTSAC_DISTRIBUTED") == "1":
         jax.distributed.initialize(initialization_timeout=SYNC_TIMEOUT_S,
-                                   shutdown_timeout_seconds=SYNC_TIMEOUT_S)
+                                   shutdown_timeout_seconds=SYNC_TIMEOUT_S,
+                                   heartbeat_timeout_seconds=HEARTBEAT_TIMEOUT_S)
         return True
     return False
 

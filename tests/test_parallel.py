@@ -101,6 +101,34 @@ def test_uneven_split_is_one_clear_line():
         "(train.devices=0, 0 = all)"]
 
 
+def test_the_coordinator_waits_600_s_for_a_heartbeat(monkeypatch):
+    """jax's 100 s ended a CI run whose coordinator process stalled (parallel.py); both ways of
+    joining a job pass the longer timeout, and CTSAC_HEARTBEAT_TIMEOUT_S sets another."""
+    import importlib
+
+    import jax
+
+    from ctsac_jax import parallel
+
+    calls = []
+    monkeypatch.setattr(jax.distributed, "initialize", lambda **kw: calls.append(kw))
+    monkeypatch.setattr(jax.config, "update", lambda *a: None)  # keep this worker's collectives
+    monkeypatch.delenv("CTSAC_HEARTBEAT_TIMEOUT_S", raising=False)
+    importlib.reload(parallel)
+    for env in ({"JAX_COORDINATOR_ADDRESS": "localhost:1", "JAX_NUM_PROCESSES": "2",
+                 "JAX_PROCESS_ID": "0"}, {"CTSAC_DISTRIBUTED": "1"}):
+        for k in ("JAX_COORDINATOR_ADDRESS", "CTSAC_DISTRIBUTED"):
+            monkeypatch.delenv(k, raising=False)
+        for k, v in env.items():
+            monkeypatch.setenv(k, v)
+        assert parallel.initialize()
+    assert [c["heartbeat_timeout_seconds"] for c in calls] == [600, 600]
+    monkeypatch.setenv("CTSAC_HEARTBEAT_TIMEOUT_S", "45")
+    assert importlib.reload(parallel).HEARTBEAT_TIMEOUT_S == 45
+    monkeypatch.delenv("CTSAC_HEARTBEAT_TIMEOUT_S")
+    importlib.reload(parallel)
+
+
 @pytest.mark.slow
 def test_two_hosts_train_together(tmp_path):
     """Two processes of 2 CPU devices each, joined by jax.distributed (gloo): one run folder,
