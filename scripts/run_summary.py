@@ -1,9 +1,10 @@
 """The figures docs/BENCHMARKS.md quotes from a run's metrics.jsonl: stage times, each level's
 success in blocks of chunks, the outcome rates over the last chunks of the final stage, and
-(--same-as) whether another run logged the same values.
+(--same-as) whether another run logged the same values, (--mean KEY) a logged value's mean by
+blocks of chunks.
 
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
-                                  [--steps 100000 --level 3]
+                                  [--steps 100000 --level 3] [--mean loss_bc]
 
 RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed
 if present)."""
@@ -82,6 +83,12 @@ def differing(a, b):
     return n, bad
 
 
+def key_blocks(recs, key: str, block: int):
+    """Means of `key` over the chunks that logged it (a number), `block` such chunks at a time."""
+    vals = [r[key] for r in recs if isinstance(r.get(key), (int, float))]
+    return [sum(vals[i:i + block]) / len(vals[i:i + block]) for i in range(0, len(vals), block)]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run")
@@ -91,6 +98,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=0,
                     help="also: blocks of this many env steps from the first episode of --level")
     ap.add_argument("--level", type=int, default=3, help="the level of --steps' blocks")
+    ap.add_argument("--mean", action="append", default=[], metavar="KEY",
+                    help="also: KEY's mean by --block chunks (e.g. loss_bc; repeatable)")
     a = ap.parse_args(argv)
     if a.block < 1 or a.last < 1:
         sys.exit("error: --block and --last must be >= 1")
@@ -114,6 +123,11 @@ def main(argv=None):
     for lv in levels:
         print(f"level {lv} success by {a.block} chunks: " + " ".join(
             f"{t:.0f}s:{sr:.2f}({n})" for t, sr, n in level_blocks(recs, lv, a.block)))
+    for key in a.mean:
+        means = key_blocks(recs, key, a.block)
+        if not means:
+            sys.exit(f"error: {a.run}: no chunk logged {key!r} as a number")
+        print(f"{key} by {a.block} chunks: " + " ".join(f"{m:.4g}" for m in means))
     if a.steps > 0:
         print(f"level {a.level} by {a.steps:,} env steps (success, episodes; collision, "
               f"time-out shares of all episodes):")

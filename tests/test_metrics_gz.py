@@ -42,3 +42,19 @@ def test_a_folder_with_both_files_is_read_from_the_plain_one(tmp_path):
     (tmp_path / "metrics.jsonl").write_text('{"env_steps": 2}\n')
     assert metrics_path(str(tmp_path)).endswith("metrics.jsonl")
     assert read_metrics(str(tmp_path)) == [{"env_steps": 2}]
+
+
+def test_run_summary_means_a_logged_value_by_blocks_of_chunks(tmp_path):
+    """--mean KEY: the chunks that logged KEY as a number (not the ones before learning, where
+    it is null), --block at a time; a key no chunk logged is one error line."""
+    import json
+
+    recs = [dict(env_steps=100 * i, time_s=float(i), stage=1, episodes=1, success=0.0,
+                 collision=0.0, timeout=0.0, loss_bc=None if i == 0 else float(i))
+            for i in range(6)]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    out = script("run_summary.py", str(tmp_path), "--block", "2", "--mean", "loss_bc")
+    assert "loss_bc by 2 chunks: 1.5 3.5 5\n" in out, out
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
+                        str(tmp_path), "--mean", "loss_q"], capture_output=True, text=True)
+    assert r.returncode == 1 and r.stderr.strip().endswith("no chunk logged 'loss_q' as a number")
