@@ -25,7 +25,8 @@ import numpy as np
 from ctsac_jax import config as config_mod, host_info, parallel, xla_cache
 from ctsac_jax.checkpoint import CheckpointError, Checkpointer
 from ctsac_jax.config import Config, ConfigError
-from ctsac_jax.runlog import ChunkBook, NonFinite, RunLog, plot_curves, truncate_events
+from ctsac_jax.runlog import (ChunkBook, NonFinite, RunLog, plot_curves, read_metrics,
+                             truncate_events)
 from ctsac_jax.stop_request import StopRequest, alive
 
 
@@ -254,7 +255,7 @@ def run(cfg: Config, run_dir: str | None = None, resume: bool = False, quiet: bo
             with open(os.path.join(live_dir, "live.json"), "w") as f:
                 json.dump(dict(chunk=progress["chunks"], env_steps=int(ts.env_steps)), f)
     wall = time.time() - t_start
-    recs = [json.loads(x) for x in open(os.path.join(log_dir, "metrics.jsonl"))]
+    recs = read_metrics(log_dir)
     lvl1 = [r["level1/success"] for r in recs if "level1/success" in r]
     summary = dict(
         status=status, run_dir=run_dir, backend=jax.default_backend(),

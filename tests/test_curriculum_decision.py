@@ -356,15 +356,19 @@ def test_the_trainer_logs_each_episode_with_its_level(tmp_path):
     metrics, measured before its reset): the outcomes the curriculum holds, per level, are the
     chunks' level_episodes and level_success. Stage 2 of the review curriculum (levels 1 and
     2 drawn 1:4), the GPU default's newest-level rule, episodes of at most 10 steps, no
-    learning."""
-    from ctsac_jax.trainer import Trainer
+    learning. The goal radius of 1.6 m lets some of them succeed; the worlds are the smoke
+    config's own (the CLI tests' stored bank), since a bank built at another goal radius is six
+    more world-generator programs to compile (docs/BENCHMARKS.md, the suite's time)."""
+    from ctsac_jax.bank_store import load_or_build
+    from ctsac_jax.trainer import Trainer, bank_key
 
-    cfg = C.validate(C.apply_overrides(C.load("smoke"), [
+    smoke = C.load("smoke")
+    cfg = C.validate(C.apply_overrides(smoke, [
         f"train.run_dir={tmp_path}", "curriculum.start_stage=2", "curriculum.window=300",
         "curriculum.newest_level=true", "env.max_steps=10,10,10,10,10,10",
         "env.goal_radius=1.6", "agent.network=mlp", "agent.critic_network=mlp",
         "train.grad_steps=0"]))
-    tr = Trainer(cfg)
+    tr = Trainer(cfg, bank=load_or_build(bank_key(smoke), smoke.env)[0])
     ts = tr.init(jax.random.PRNGKey(0))
     chunk = tr.jit_chunk()
     eps, ok = np.zeros(L), np.zeros(L)
