@@ -45,7 +45,9 @@ def cache_compile_times(folder: str) -> dict:
 
 def timeline_summary(path: str) -> tuple[dict, dict]:
     """Per worker (tests, busy s, last end s after the first start) and per test file busy s."""
-    rows = [json.loads(line) for line in open(path)]
+    from ctsac_jax.runlog import read_jsonl  # here: the plugin imports nothing before conftest
+
+    rows = read_jsonl(path)
     t0 = min(r["t0"] for r in rows)
     workers, files = {}, collections.Counter()
     for r in rows:
