@@ -63,6 +63,12 @@ class AgentConfig:
     # own included (as DAgger labels them): bc_weight x |tanh(mu) - a_expert|^2 joins the
     # actor's loss. The labels need the bank's path fields (env.progress_path).
     bc_weight: float = 0.0
+    # (ours) the turn rate's share of that regression: err = (tanh(mu_v) - a_v)^2 +
+    # bc_turn_weight x (tanh(mu_w) - a_w)^2. Before level 6's collisions the demonstrator turns
+    # the other way than the policy in a third to a half of the steps (which side its map
+    # chose, docs/LEVEL3.md section 29), and a squared error averages two sides towards
+    # straight ahead; its speed (slowing near walls) the LiDAR shows. 1: both alike; 0: speed only
+    bc_turn_weight: float = 1.0
     # (ours, off) the Q-filter of Nair et al. 2018: the regression counts only at the replayed
     # states where both frozen critics' minimum at the demonstrator's action exceeds it at the
     # policy's sampled action, so where the map-reading demonstrator's choice cannot be told
@@ -288,6 +294,7 @@ def validate(cfg: Config) -> Config:
     need(a.alpha_decay >= 0, "agent.alpha_decay", "must be >= 0")
     need(a.reward_scale > 0, "agent.reward_scale", "must be positive")
     need(a.bc_weight >= 0, "agent.bc_weight", "must be >= 0")
+    need(0 <= a.bc_turn_weight <= 1, "agent.bc_turn_weight", "must lie in [0, 1]")
     need(0 <= a.actor_avg < 1, "agent.actor_avg", "must lie in [0, 1) (0: off)")
     need(a.actor_avg == 0 or a.algo == "sac", "agent.actor_avg",
          "averages SAC's actor only (agent.algo=sac)")

@@ -129,6 +129,36 @@ def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
     assert float(aux2["loss_bc"]) < 1e-10
 
 
+def test_the_turn_weight_scales_the_turn_rates_share_of_the_bc_term():
+    """agent.bc_turn_weight: the regression is (tanh(mu_v) - a_v)^2 + weight x (tanh(mu_w) -
+    a_w)^2; at 0 a label that differs from the policy's mean action in w only costs nothing."""
+    from batches import random_batch
+
+    from ctsac_jax.config import AgentConfig
+    from ctsac_jax.sac import SAC
+
+    T, D, B = 3, 36, 32
+    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
+                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
+                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, bc_weight=2.5)
+    batch = random_batch(B, T, D, seed=3)
+    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    agents = {w: SAC(base.__class__(**{**base.__dict__, "bc_turn_weight": w}), D)
+              for w in (1.0, 0.3, 0.0)}
+    st = agents[1.0].init(jax.random.PRNGKey(0))
+    key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
+    mu, _ = agents[1.0].improve(st.actor, batch)
+    sq = (np.tanh(np.asarray(mu)) - np.asarray(batch["label"][:, T - 1])) ** 2  # (B, 2)
+    for w, agent in agents.items():
+        _, aux = agent._losses(st.actor, st.critic, st, batch, key, alpha)
+        want = float(np.mean(sq[:, 0] + w * sq[:, 1]))
+        assert float(aux["loss_bc"]) == pytest.approx(want, rel=1e-5), w
+    only_w = dict(batch, label=batch["label"].at[:, T - 1, 0].set(jnp.tanh(mu)[:, 0]))
+    _, aux0 = agents[0.0]._losses(st.actor, st.critic, st, only_w, key, alpha)
+    _, aux1 = agents[1.0]._losses(st.actor, st.critic, st, only_w, key, alpha)
+    assert float(aux0["loss_bc"]) < 1e-10 < float(aux1["loss_bc"])
+
+
 def test_the_q_filter_keeps_the_labels_the_critics_prefer():
     """agent.bc_filter: the regression counts only where min(Q1, Q2) at the demonstrator's
     action exceeds it at the policy's sampled action (recomputed here from the critics), and
