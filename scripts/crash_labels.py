@@ -2,8 +2,9 @@
 demonstrator's label (envs/expert.py) at every state the policy reaches: what the demonstrator
 would have done in the steps before each collision.
 
-    python scripts/level_success.py is the outcome table; this is the look at the actions:
     python scripts/crash_labels.py RUN_DIR [--level 6] [--runs 8] [--no-dynamic] [--out F.json]
+
+(scripts/level_success.py gives the outcomes of the same episodes, with the same keys.)
 
 Why (docs/LEVEL3.md section 29): level 6's failures are collisions with the static world, and
 the actor's regression error to the demonstrator stays high (0.4-0.6) at every weight tried.
