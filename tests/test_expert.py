@@ -99,21 +99,29 @@ def test_the_trainer_acts_with_the_demonstrator_and_counts_only_the_policy(tmp_p
     assert int(ts.cur.next_ticket) - (cfg.train.num_envs - 3) == policy_eps
 
 
+def _small_agent_and_labelled_batch(T=3, D=36, B=32, **agent):
+    """A small SAC config (AgentConfig fields in `agent`) and a random batch of B windows with
+    uniform demonstrator labels."""
+    from batches import random_batch
+
+    from ctsac_jax.config import AgentConfig
+
+    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
+                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
+                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, **agent)
+    batch = random_batch(B, T, D, seed=3)
+    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    return base, batch
+
+
 def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
     """agent.bc_weight: the actor's loss grows by bc_weight x mean |tanh(mu) - label|^2 at the
     learned step, and nothing else changes; labels equal to the policy's own mean action cost
     nothing."""
-    from batches import random_batch
-
-    from ctsac_jax.config import AgentConfig
     from ctsac_jax.sac import SAC
 
-    T, D, B = 3, 36, 32
-    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
-                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
-                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1)
-    batch = random_batch(B, T, D, seed=3)
-    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    T, D = 3, 36
+    base, batch = _small_agent_and_labelled_batch(T, D)
     plain, bc = SAC(base, D), SAC(base.__class__(**{**base.__dict__, "bc_weight": 2.5}), D)
     st = plain.init(jax.random.PRNGKey(0))
     key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
@@ -132,17 +140,10 @@ def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
 def test_the_turn_weight_scales_the_turn_rates_share_of_the_bc_term():
     """agent.bc_turn_weight: the regression is (tanh(mu_v) - a_v)^2 + weight x (tanh(mu_w) -
     a_w)^2; at 0 a label that differs from the policy's mean action in w only costs nothing."""
-    from batches import random_batch
-
-    from ctsac_jax.config import AgentConfig
     from ctsac_jax.sac import SAC
 
-    T, D, B = 3, 36, 32
-    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
-                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
-                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, bc_weight=2.5)
-    batch = random_batch(B, T, D, seed=3)
-    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    T, D = 3, 36
+    base, batch = _small_agent_and_labelled_batch(T, D, bc_weight=2.5)
     agents = {w: SAC(base.__class__(**{**base.__dict__, "bc_turn_weight": w}), D)
               for w in (1.0, 0.3, 0.0)}
     st = agents[1.0].init(jax.random.PRNGKey(0))
