@@ -39,11 +39,10 @@ def episode_ends(new: np.ndarray):
 
 def window_rows(act, lab, end, runs, k0: int, k1: int):
     """The (policy, label) actions of the steps k0..k1 before each listed run's end."""
-    a = [act[max(end[i] - k1, 0):max(end[i] - k0, -1) + 1, i] for i in runs]
-    b = [lab[max(end[i] - k1, 0):max(end[i] - k0, -1) + 1, i] for i in runs]
-    if not a:
+    cut = [(slice(max(end[i] - k1, 0), max(end[i] - k0, -1) + 1), i) for i in runs]
+    if not cut:
         return np.zeros((0, 2)), np.zeros((0, 2))
-    return np.concatenate(a), np.concatenate(b)
+    return np.concatenate([act[c] for c in cut]), np.concatenate([lab[c] for c in cut])
 
 
 def compare(a: np.ndarray, b: np.ndarray) -> dict:
