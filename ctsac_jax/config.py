@@ -69,6 +69,11 @@ class AgentConfig:
     # chose, docs/LEVEL3.md section 29), and a squared error averages two sides towards
     # straight ahead; its speed (slowing near walls) the LiDAR shows. 1: both alike; 0: speed only
     bc_turn_weight: float = 1.0
+    # (ours) the regression's per-dimension error: "squared" (tanh(mu) - a)^2, whose minimiser
+    # over labels that one observation receives is their mean, or "absolute" |tanh(mu) - a|,
+    # whose minimiser is their median: where maps that look alike send the demonstrator left in
+    # some and right in others, the mean is straight ahead and the median the commoner side
+    bc_loss: str = "squared"
     # (ours, off) the Q-filter of Nair et al. 2018: the regression counts only at the replayed
     # states where both frozen critics' minimum at the demonstrator's action exceeds it at the
     # policy's sampled action, so where the map-reading demonstrator's choice cannot be told
@@ -295,6 +300,7 @@ def validate(cfg: Config) -> Config:
     need(a.reward_scale > 0, "agent.reward_scale", "must be positive")
     need(a.bc_weight >= 0, "agent.bc_weight", "must be >= 0")
     need(0 <= a.bc_turn_weight <= 1, "agent.bc_turn_weight", "must lie in [0, 1]")
+    need(a.bc_loss in ("squared", "absolute"), "agent.bc_loss", "must be squared or absolute")
     need(0 <= a.actor_avg < 1, "agent.actor_avg", "must lie in [0, 1) (0: off)")
     need(a.actor_avg == 0 or a.algo == "sac", "agent.actor_avg",
          "averages SAC's actor only (agent.algo=sac)")

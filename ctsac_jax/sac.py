@@ -251,7 +251,8 @@ class SAC:
                    q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))
         if self.cfg.bc_weight > 0:  # the demonstrator's action at the learned step (config.py)
             dims = jnp.array([1.0, self.cfg.bc_turn_weight])  # (v, w): config.bc_turn_weight
-            err = jnp.sum(dims * (jnp.tanh(mu) - label) ** 2, -1)
+            gap = jnp.tanh(mu) - label
+            err = jnp.sum(dims * (gap ** 2 if self.cfg.bc_loss == "squared" else jnp.abs(gap)), -1)
             if q_filter:  # Q-filter (Nair et al. 2018): imitate only where the critics prefer it
                 keep = sg(jnp.minimum(out[6], out[7]) > min_q_pi).astype(err.dtype)
                 if "stage" in batch:  # the trainer's stage (agent.bc_filter_from > 1)

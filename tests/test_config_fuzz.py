@@ -34,7 +34,7 @@ OUT_OF_RANGE = {
     "agent.temperature": ["fixed"], "agent.alpha0": ["-1"], "agent.alpha_decay": ["-1e-6"],
     "agent.reward_scale": ["0", "-2"], "agent.td3_hidden": ["", "0", "800,-1"],
     "agent.bc_weight": ["-1", "1"],  # 1: the labels need env.progress_path, off in BASE
-    "agent.bc_turn_weight": ["-0.1", "1.5"],
+    "agent.bc_turn_weight": ["-0.1", "1.5"], "agent.bc_loss": ["huber", ""],
     "agent.bc_filter": ["true"],  # needs agent.bc_weight > 0, 0 in BASE
     "agent.bc_filter_from": ["0", "7", "3"],  # 3: needs agent.bc_filter, off in BASE
     "agent.actor_avg": ["-0.1", "1"], "agent.actor_lr_decay": ["1", "2,1,0.5", "1,2,0", "1,2,3,4"],

@@ -160,6 +160,28 @@ def test_the_turn_weight_scales_the_turn_rates_share_of_the_bc_term():
     assert float(aux0["loss_bc"]) < 1e-10 < float(aux1["loss_bc"])
 
 
+def test_the_absolute_bc_loss_is_the_mean_absolute_error_with_the_turn_weight():
+    """agent.bc_loss=absolute: err = |tanh(mu_v) - a_v| + bc_turn_weight x |tanh(mu_w) - a_w|
+    (its minimiser over one state's labels is their median, not their mean)."""
+    from ctsac_jax.sac import SAC
+
+    T, D = 3, 36
+    base, batch = _small_agent_and_labelled_batch(T, D, bc_weight=2.5)
+    sq = SAC(base, D)
+    st = sq.init(jax.random.PRNGKey(0))
+    key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
+    mu, _ = sq.improve(st.actor, batch)
+    gap = np.abs(np.tanh(np.asarray(mu)) - np.asarray(batch["label"][:, T - 1]))  # (B, 2)
+    for w in (1.0, 0.3):
+        agent = SAC(base.__class__(**{**base.__dict__, "bc_loss": "absolute",
+                                      "bc_turn_weight": w}), D)
+        _, aux = agent._losses(st.actor, st.critic, st, batch, key, alpha)
+        assert float(aux["loss_bc"]) == pytest.approx(float(np.mean(gap[:, 0] + w * gap[:, 1])),
+                                                      rel=1e-5), w
+    _, aux_sq = sq._losses(st.actor, st.critic, st, batch, key, alpha)
+    assert float(aux_sq["loss_bc"]) == pytest.approx(float(np.mean(np.sum(gap ** 2, -1))), rel=1e-5)
+
+
 def test_the_q_filter_keeps_the_labels_the_critics_prefer():
     """agent.bc_filter: the regression counts only where min(Q1, Q2) at the demonstrator's
     action exceeds it at the policy's sampled action (recomputed here from the critics), and
