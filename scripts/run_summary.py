@@ -1,10 +1,12 @@
 """The figures docs/BENCHMARKS.md quotes from a run's metrics.jsonl: stage times, each level's
 success in blocks of chunks, the outcome rates over the last chunks of the final stage, and
 (--same-as) whether another run logged the same values, (--mean KEY) a logged value's mean by
-blocks of chunks.
+blocks of chunks, (--between LO HI) a level's success over the chunks that ended at env steps
+in (LO, HI], the same span for runs of different lengths.
 
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3] [--mean loss_bc]
+                                  [--between 198400 273600 --level 6]
 
 RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed
 if present)."""
@@ -65,6 +67,15 @@ def step_blocks(recs, level: int, steps: int):
     return out
 
 
+def between(recs, level: int, lo: int, hi: int):
+    """(success rate, episodes) of `level` over the chunks whose env_steps lie in (lo, hi],
+    episode-weighted; (None, 0) where none ended an episode of it."""
+    key_n, key_s = f"level{level}/episodes", f"level{level}/success"
+    b = [r for r in recs if lo < r["env_steps"] <= hi and r.get(key_n)]
+    n = sum(r[key_n] for r in b)
+    return (sum(r[key_s] * r[key_n] for r in b) / n if n else None), n
+
+
 def last_rates(recs, last: int):
     """(stage, {success, collision, timeout}) over the last `last` chunks of the final stage,
     episode-weighted."""
@@ -97,7 +108,10 @@ def main(argv=None):
     ap.add_argument("--same-as", default=None, help="another run to compare value for value")
     ap.add_argument("--steps", type=int, default=0,
                     help="also: blocks of this many env steps from the first episode of --level")
-    ap.add_argument("--level", type=int, default=3, help="the level of --steps' blocks")
+    ap.add_argument("--level", type=int, default=3,
+                    help="the level of --steps' blocks and of --between")
+    ap.add_argument("--between", type=int, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="also: --level's success over the chunks ending at env steps in (LO, HI]")
     ap.add_argument("--mean", action="append", default=[], metavar="KEY",
                     help="also: KEY's mean by --block chunks (e.g. loss_bc; repeatable)")
     a = ap.parse_args(argv)
@@ -134,6 +148,16 @@ def main(argv=None):
         for at, sr, n, col, to in step_blocks(recs, a.level, a.steps):
             print(f"  from {at:>9,}: success {sr:.2f} ({n})  collision {col:.2f}  "
                   f"time-out {to:.2f}")
+    if a.between:
+        lo, hi = a.between
+        if not 0 <= lo < hi:
+            sys.exit("error: --between takes LO < HI, both >= 0")
+        if recs[-1]["env_steps"] < hi:
+            sys.exit(f"error: {a.run}: the run ended at {recs[-1]['env_steps']:,} env steps, "
+                     f"before --between's {hi:,}")
+        sr, n = between(recs, a.level, lo, hi)
+        print(f"level {a.level} between {lo:,} and {hi:,} env steps: " + (
+            f"success {sr:.3f} ({n})" if n else "no episode"))
     stage, rates = last_rates(recs, a.last)
     print(f"last {a.last} chunks of stage {stage}: " + ", ".join(
         f"{k} {v:.2f}" for k, v in rates.items()))

@@ -58,3 +58,20 @@ def test_run_summary_means_a_logged_value_by_blocks_of_chunks(tmp_path):
     r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
                         str(tmp_path), "--mean", "loss_q"], capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr.strip().endswith("no chunk logged 'loss_q' as a number")
+
+
+def test_run_summary_between_counts_the_chunks_in_the_span_only(tmp_path):
+    """--between LO HI --level L: L's episode-weighted success over the chunks whose env_steps
+    lie in (LO, HI]; a span the run did not reach is one error line."""
+    import json
+
+    recs = [dict(env_steps=100 * i, time_s=float(i), stage=1, episodes=2, success=0.0,
+                 collision=0.0, timeout=0.0, **{"level6/episodes": i, "level6/success": s})
+            for i, s in ((1, 1.0), (2, 0.5), (3, 0.0), (4, 1.0))]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    out = script("run_summary.py", str(tmp_path), "--between", "100", "300", "--level", "6")
+    assert "level 6 between 100 and 300 env steps: success 0.200 (5)\n" in out, out
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
+                        str(tmp_path), "--between", "100", "500", "--level", "6"],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "before --between's 500" in r.stderr, r.stderr
