@@ -82,6 +82,14 @@ class AgentConfig:
     # (ours) the curriculum stage from which bc_filter applies; before it every label counts
     # (section 22 of docs/LEVEL3.md: the filter from the start slowed level 3 4.7-fold)
     bc_filter_from: int = 1
+    # (ours, SAC only, off) an asymmetric critic (Pinto et al. 2018; with the history beside
+    # the state, unbiased as Baisero & Amato 2022 show): V, V_target and both Q networks read,
+    # at every step of their window, what the simulator knows and the LiDAR may not show
+    # (envs/privileged.py); the actor, and so the exported policy, still reads the observation
+    # alone. "label": the demonstrator's action (its route, its slowing near walls); "state":
+    # that plus the free path's length to the goal and the room around the robot. Needs the
+    # demonstrator's labels (agent.bc_weight > 0)
+    critic_priv: str = "none"
     # (ours, SAC only; 0 = off) Polyak rate, per actor update, of an averaged copy of the actor
     # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
     # the live actor still acts while training
@@ -256,6 +264,17 @@ def stop_note(cfg: "Config") -> str | None:
                                                f"them successes, could pass it)" if need else ""))
 
 
+# Values beside the demonstrator's 2-value action in each replayed transition's label row for
+# agent.critic_priv (envs/privileged.py writes them)
+PRIV_EXTRA = {"none": 0, "label": 0, "state": 2}
+
+
+def label_dim(a: AgentConfig) -> int:
+    """Width of the replay's label row: 0 without the demonstrator, else its action (2) and
+    the critic's privileged values."""
+    return 0 if a.bc_weight <= 0 else 2 + PRIV_EXTRA.get(a.critic_priv, 0)
+
+
 def validate(cfg: Config) -> Config:
     validate_env(cfg.env)
     a, c, t = cfg.agent, cfg.curriculum, cfg.train
@@ -312,6 +331,10 @@ def validate(cfg: Config) -> Config:
          f"must lie in [1, {cfg.env.n_levels}] (a curriculum stage)")
     need(a.bc_filter_from == 1 or a.bc_filter, "agent.bc_filter_from",
          "is the stage from which agent.bc_filter applies: needs agent.bc_filter=true")
+    need(a.critic_priv in ("none", "label", "state"), "agent.critic_priv",
+         "must be none, label or state")
+    need(a.critic_priv == "none" or a.bc_weight > 0, "agent.critic_priv",
+         "reads the demonstrator's labels: needs agent.bc_weight > 0")
     d = a.actor_lr_decay
     need(len(d) in (0, 3), "agent.actor_lr_decay",
          "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")
@@ -395,9 +418,10 @@ def validate(cfg: Config) -> Config:
     need(a.history <= shortest, "agent.history",
          f"T must not exceed the shortest episode (env.max_steps: {shortest} steps)")
     # Device memory: the replay buffer (obs, action 2, reward and 3 flags per transition,
-    # counted as 4 bytes each; with agent.bc_weight the demonstrator's 2-value label too) and
-    # the world bank (uint8 occupancy + uint32 field per cell).
-    replay_b = held * (cfg.env.obs_size + 2 + 4 + (2 if a.bc_weight > 0 else 0)) * 4
+    # counted as 4 bytes each; with agent.bc_weight the demonstrator's label and the
+    # critic's privileged values too: label_dim) and the world bank (uint8
+    # occupancy + uint32 field per cell).
+    replay_b = held * (cfg.env.obs_size + 2 + 4 + label_dim(a)) * 4
     bank_b = cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.grid_size ** 2 * 5
     if cfg.env.progress_path:  # a float32 path-distance field per stored pair (path_field.py)
         bank_b += (cfg.env.n_levels * cfg.env.worlds_per_level * cfg.env.pairs_per_world

@@ -74,7 +74,7 @@ def draw(rb: Replay, key, batch: int, T: int):
 
 
 def sample(rb: Replay, key, batch: int, T: int, window_fn=None):
-    """B windows: obs/first (B, T+1, ...), action/reward/term/trunc (B, T, ...). window_fn
+    """B windows: obs/first/label (B, T+1, ...), action/reward/term/trunc (B, T, ...). window_fn
     replaces `window` (parallel.window_sampler: a buffer split over devices)."""
     start, robot = draw(rb, key, batch, T)
     return (window_fn or window)(rb, start, robot, T)
@@ -89,7 +89,7 @@ def window(rb: Replay, start, robot, T: int):
     out = dict(obs=rb.obs[rows, r], first=rb.first[rows, r], action=rb.action[tr, r],
                reward=rb.reward[tr, r], term=rb.term[tr, r], trunc=rb.trunc[tr, r])
     if rb.label is not None:
-        out["label"] = rb.label[tr, r]
+        out["label"] = rb.label[rows, r]  # (B, T+1, ...): as obs, for the critics' next state
     return out
 
 

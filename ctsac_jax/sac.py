@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import optax
 
 from ctsac_jax import networks
+from ctsac_jax.config import label_dim
 from ctsac_jax.networks import segment_ids
 
 
@@ -135,6 +136,8 @@ class SAC:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor_net = networks.make_net(a, 2 * act_dim)
         self.critic_net = networks.make_net(a, 1, a.critic_network or a.network)
+        # the label row's columns the critics read beside the observation (agent.critic_priv)
+        self.priv_dim = 0 if a.critic_priv == "none" else label_dim(a)
         # Learning rate 1 here, the state's hp["lr"] applied in update(): see scaled().
         if a.optimizer == "flat":
             self.actor_tx = flat_adamw(a.weight_decay, _decay_mask(2))
@@ -155,7 +158,8 @@ class SAC:
         k1, k2 = jax.random.split(key)
         seg = jnp.zeros((1, T), jnp.int32)
         actor = self.actor_net.init(k1, jnp.zeros((1, T, D)), seg)["params"]
-        critic = jax.vmap(lambda k: self.critic_net.init(k, jnp.zeros((1, T, D + A)), seg)[
+        P = self.priv_dim
+        critic = jax.vmap(lambda k: self.critic_net.init(k, jnp.zeros((1, T, D + P + A)), seg)[
             "params"])(jax.random.split(k2, 3))
         v_target = jax.tree.map(lambda p: p[0], critic)
         log_alpha = jnp.log(jnp.maximum(hp["alpha0"], 1e-8)).astype(jnp.float32)
@@ -219,6 +223,9 @@ class SAC:
         pi, logp = networks.squashed_gaussian(mu, log_std, k_act)  # (B, A), (B,)
         acts = batch["action"][:, :T]  # (B, T, A): the burn-in steps' stored actions, then a_t
         zero_a = jnp.zeros_like(acts)
+        if self.priv_dim:  # the asymmetric critic's state beside each step's observation
+            S = jnp.concatenate([S, batch["label"][:, :T]], -1)
+            S2 = jnp.concatenate([S2, batch["label"][:, n:n + T]], -1)
         with_a = lambda act: jnp.concatenate([S, act], -1)  # noqa: E731
         x = [with_a(zero_a), jnp.concatenate([S2, zero_a], -1), with_a(acts),
              with_a(acts), with_a(acts.at[:, -1].set(pi)), with_a(acts.at[:, -1].set(pi))]
@@ -228,7 +235,8 @@ class SAC:
         segs = [seg, seg2, seg, seg, seg, seg]
         train = [True, False, True, True, False, False]
         q_filter = self.cfg.bc_weight > 0 and self.cfg.bc_filter
-        label = batch["label"][:, T - 1] if self.cfg.bc_weight > 0 else None  # at the learned step
+        # the demonstrator's action at the learned step (the row's first two columns)
+        label = batch["label"][:, T - 1, :2] if self.cfg.bc_weight > 0 else None
         if q_filter:  # both critics, frozen, at the demonstrator's action in the policy's place
             x += [with_a(acts.at[:, -1].set(label))] * 2
             nets += [sg(pick(1)), sg(pick(2))]

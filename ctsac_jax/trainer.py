@@ -20,10 +20,11 @@ import jax.numpy as jnp
 from ctsac_jax import curriculum as cur_mod
 from ctsac_jax import parallel
 from ctsac_jax import replay as rb_mod
-from ctsac_jax.config import Config
+from ctsac_jax.config import Config, label_dim
 from ctsac_jax.sac import SAC, hyper as agent_hyper
 from ctsac_jax.td3 import TD3
 from envs import expert as expert_mod
+from envs import privileged
 from envs.nav_env import NavEnv
 from envs.reward import TERMS, term_key, weights as reward_weights
 from envs.worlds import WorldBank, build_bank
@@ -126,7 +127,7 @@ class Trainer:
             agent=self.agent.init(k_agent, hp["agent"]), env=env,
             hist_obs=jnp.zeros((N, T, D)).at[:, -1].set(env.obs),
             hist_first=jnp.broadcast_to(last, (N, T)), hist_valid=jnp.broadcast_to(last, (N, T)),
-            replay=rb_mod.init(self.rows, N, D, 2, 2 if self.labels else 0), cur=cur,
+            replay=rb_mod.init(self.rows, N, D, 2, label_dim(c.agent)), cur=cur,
             reward_w=dict(hp["env"]), key=key, iteration=z, env_steps=z,
             updates=z)
         # Distinct buffers for every leaf (targets start as copies): the chunk donates them all.
@@ -161,14 +162,16 @@ class Trainer:
         act = jnp.where(warm, jax.random.uniform(k_rand, act.shape, minval=-1, maxval=1), act)
         E = self.E
         label = None
-        if self.labels:  # the demonstrator's action at every robot's state
-            label = jax.vmap(lambda s: expert_mod.action(c.env, bank, s))(ts.env.pipeline_state)
+        if self.labels:  # the demonstrator's action at every robot's state (and the critic's
+            # privileged values, agent.critic_priv)
+            label = jax.vmap(lambda s: privileged.row(c.env, bank, s, c.agent.critic_priv))(
+                ts.env.pipeline_state)
         if E:  # the demonstrator's robots, from the first iteration on
             if label is None:
                 first_e = jax.tree.map(lambda x: x[:E], ts.env.pipeline_state)
                 demo = jax.vmap(lambda s: expert_mod.action(c.env, bank, s))(first_e)
             else:
-                demo = label[:E]
+                demo = label[:E, :2]
             act = jnp.concatenate([demo, act[E:]])
         prev = ts.env
         nxt = jax.vmap(self.env.step_with, in_axes=(None, 0, 0, None, None))(

@@ -30,7 +30,7 @@ TURN_GAIN = 2.0  # w = gain * heading error, clipped to w_max
 SLOW_ROOM = 0.5  # m of room beyond the body below which v falls (to a quarter at contact)
 
 
-def _clearance_at(bank, s, pts, cfg: EnvConfig):
+def room_at(bank, s, pts, cfg: EnvConfig):
     """Room at each point (..., 2): to the nearest wall cell and to the active dynamic discs."""
     G = cfg.grid_size
     cell = jnp.clip((pts / cfg.cell_size).astype(jnp.int32), 0, G - 1)
@@ -50,10 +50,10 @@ def action(cfg: EnvConfig, bank, s) -> jax.Array:
     ring = p + LOOKAHEAD * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
     half = p + 0.5 * LOOKAHEAD * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
     need = cfg.robot_radius + MARGIN
-    ok = (_clearance_at(bank, s, ring, cfg) >= need) & (
-        _clearance_at(bank, s, half, cfg) >= need)
+    ok = (room_at(bank, s, ring, cfg) >= need) & (
+        room_at(bank, s, half, cfg) >= need)
     pd = jax.vmap(lambda q: path_field.lookup(dist, q, cfg))(ring)
-    room = _clearance_at(bank, s, ring, cfg)
+    room = room_at(bank, s, ring, cfg)
     pd = pd + CENTRE_COST * jnp.maximum(ROOM - room, 0.0)
     # no clear point: take the one with the most room (backing off a wall)
     score = jnp.where(ok.any(), jnp.where(ok, pd, jnp.inf), -room)
@@ -63,7 +63,7 @@ def action(cfg: EnvConfig, bank, s) -> jax.Array:
     want = jnp.where(to_goal < LOOKAHEAD, goal_dir, ang[best])
     err = wrap_angle(want - s.robot.theta)
     w = jnp.clip(TURN_GAIN * err, -cfg.w_max, cfg.w_max)
-    here = _clearance_at(bank, s, p[None], cfg)[0]
+    here = room_at(bank, s, p[None], cfg)[0]
     slow = jnp.clip((here - cfg.robot_radius) / SLOW_ROOM, 0.25, 1.0)
     v = cfg.v_max * jnp.clip(jnp.cos(err), 0.0, 1.0) ** 2 * slow
     return jnp.stack([2.0 * v / cfg.v_max - 1.0, w / cfg.w_max])
