@@ -14,7 +14,11 @@ episode's closest approach to the goal and the time since it; section 20, 2026-1
 at 284,800 and 289,600 env steps (seeds 1 and 2, 9-minute runs) where the same machine
 without it had not passed level 3 in 435,200 (seed 1) and passed it at 361,600 (seed 2).
 The curriculum's window of 200 (section 23, 2026-12-21): stage 4 at 249,600 and 284,800 env
-steps in the same seeds' 9-minute runs (323 s and 440 s)."""
+steps in the same seeds' 9-minute runs (323 s and 440 s). The asymmetric critic
+(agent.critic_priv="state", section 32, 2026-12-22: the critics read the demonstrator's action,
+the free path's length to the goal and the room around the robot; the actor and the exported
+policy do not): on host 66aed2e9a2b4, where the default without it ended seeds 1 and 3 in stage
+3 (305,600 and 385,600 env steps), stage 4 at 275,200 and 382,400."""
 
 from ctsac_jax.config import AgentConfig, Config, CurriculumConfig, TrainConfig
 from envs.config import EnvConfig
@@ -31,7 +35,7 @@ def get_config() -> Config:
                                      critic_network="history_mlp", critic_hidden=(256, 256),
                                      batch_size=128, lr=1e-3, temperature="learned",
                                      alpha0=0.1, tau=0.05, target_every=1, policy_every=1,
-                                     n_step=3)),
+                                     n_step=3, critic_priv="state")),
         # (docs/LEVEL3.md section 23) window 200, not the original code's 100: at 100 the sound
         # test's bar (91 of 100 at a stage's first test, 96 at its fortieth) passes a stage
         # whose episodes succeed at 0.87 within 2,000 of them with probability 0.42 and leaves

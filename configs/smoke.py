@@ -10,7 +10,7 @@ def get_config():
     c = cpu()
     return c.replace(
         name="smoke",
-        # (no path fields, no demonstrator: building a bank's fields and driving its robots
+        # (no path fields, no demonstrator and so no privileged critic: building a bank's fields and driving its robots
         # would cost each of the tests' many short runs seconds; tests/test_expert.py runs them)
         # (the progress memory off: level 1's goals are 1-2.5 m away, and the tests' stored
         # numerics, tests/test_sweep.py's vmapped-equals-sequential included, predate it;
@@ -18,7 +18,8 @@ def get_config():
         env=dataclasses.replace(c.env, worlds_per_level=1, pairs_per_world=16,
                                 goal_distance=(1.0, 2.5), progress_path=False,
                                 obs_progress_memory=False),
-        agent=dataclasses.replace(c.agent, history=2, embed=16, heads=2, bc_weight=0.0),
+        agent=dataclasses.replace(c.agent, history=2, embed=16, heads=2, bc_weight=0.0,
+                                  critic_priv="none"),
         curriculum=dataclasses.replace(c.curriculum, window=50, min_episodes=20),
         # Short chunks and an early start, so the tests' runs share one compiled chunk.
         train=dataclasses.replace(c.train, replay_capacity=16 * 500, learning_starts=64,

@@ -334,7 +334,8 @@ def validate(cfg: Config) -> Config:
     need(a.critic_priv in ("none", "label", "state"), "agent.critic_priv",
          "must be none, label or state")
     need(a.critic_priv == "none" or a.bc_weight > 0, "agent.critic_priv",
-         "reads the demonstrator's labels: needs agent.bc_weight > 0")
+         "reads the demonstrator's labels: needs agent.bc_weight > 0 (or set "
+         "agent.critic_priv=none)")
     d = a.actor_lr_decay
     need(len(d) in (0, 3), "agent.actor_lr_decay",
          "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")

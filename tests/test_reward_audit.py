@@ -47,7 +47,7 @@ def test_the_old_cpu_default_fails_where_the_issue_computed_it():
     step, below the collision's -100 at gamma 0.98 from d = 9 m on."""
     cfg = C.validate(C.apply_overrides(C.load("cpu"), [
         "env.lambda4=2", "env.lambda6=0.2", "env.wander_window=200", "env.progress_path=false",
-        "agent.bc_weight=0", "train.expert_robots=0"]))
+        "agent.bc_weight=0", "agent.critic_priv=none", "train.expert_robots=0"]))
     a = ra.audit(cfg)
     assert not a["crash_never_pays"]
     assert a["where"]["crash_beats_living_from_m"] == pytest.approx(9.1, abs=0.05)
