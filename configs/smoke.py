@@ -10,8 +10,9 @@ def get_config():
     c = cpu()
     return c.replace(
         name="smoke",
-        # (no path fields, no demonstrator and so no privileged critic: building a bank's fields and driving its robots
-        # would cost each of the tests' many short runs seconds; tests/test_expert.py runs them)
+        # (no path fields, no demonstrator and so no privileged critic: building a bank's fields
+        # and driving its robots would cost each of the tests' many short runs seconds;
+        # tests/test_expert.py and tests/test_privileged.py run them)
         # (the progress memory off: level 1's goals are 1-2.5 m away, and the tests' stored
         # numerics, tests/test_sweep.py's vmapped-equals-sequential included, predate it;
         # tests/test_env.py and tests/test_export.py test the memory itself)
