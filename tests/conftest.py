@@ -58,6 +58,16 @@ def bank(cfg):
 
 
 @pytest.fixture(scope="session")
+def field_bank():
+    """A small bank with the pairs' path fields (env.progress_path): the demonstrator's and the
+    privileged critic's tests share it."""
+    from envs.worlds import build_bank
+
+    cfg = EnvConfig(worlds_per_level=2, pairs_per_world=8, progress_path=True)
+    return cfg, build_bank(jax.random.PRNGKey(5), cfg)
+
+
+@pytest.fixture(scope="session")
 def test_bank(cfg):
     from envs.test_worlds import build_test_bank
 

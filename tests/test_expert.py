@@ -13,20 +13,12 @@ import pytest
 from ctsac_jax import config as C
 from ctsac_jax.config import ConfigError
 from envs import expert
-from envs.config import EnvConfig
 from envs.nav_env import NavEnv
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                 "scripts"))
 import level_success  # noqa: E402  (the demonstrator's rollout lives there)
-
-
-@pytest.fixture(scope="module")
-def field_bank():
-    from envs.worlds import build_bank
-
-    cfg = EnvConfig(worlds_per_level=2, pairs_per_world=8, progress_path=True)
-    return cfg, build_bank(jax.random.PRNGKey(5), cfg)
+from batches import small_sac_and_labelled_batch  # noqa: E402
 
 
 def _roll(cfg, bank, worlds, runs, steps):
@@ -99,21 +91,6 @@ def test_the_trainer_acts_with_the_demonstrator_and_counts_only_the_policy(tmp_p
     assert int(ts.cur.next_ticket) - (cfg.train.num_envs - 3) == policy_eps
 
 
-def _small_agent_and_labelled_batch(T=3, D=36, B=32, **agent):
-    """A small SAC config (AgentConfig fields in `agent`) and a random batch of B windows with
-    uniform demonstrator labels."""
-    from batches import random_batch
-
-    from ctsac_jax.config import AgentConfig
-
-    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
-                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
-                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, **agent)
-    batch = random_batch(B, T, D, seed=3)
-    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
-    return base, batch
-
-
 def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
     """agent.bc_weight: the actor's loss grows by bc_weight x mean |tanh(mu) - label|^2 at the
     learned step, and nothing else changes; labels equal to the policy's own mean action cost
@@ -121,7 +98,7 @@ def test_the_bc_term_is_the_distance_to_the_demonstrators_action():
     from ctsac_jax.sac import SAC
 
     T, D = 3, 36
-    base, batch = _small_agent_and_labelled_batch(T, D)
+    base, batch = small_sac_and_labelled_batch(T, D)
     plain, bc = SAC(base, D), SAC(base.__class__(**{**base.__dict__, "bc_weight": 2.5}), D)
     st = plain.init(jax.random.PRNGKey(0))
     key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
@@ -143,7 +120,7 @@ def test_the_turn_weight_scales_the_turn_rates_share_of_the_bc_term():
     from ctsac_jax.sac import SAC
 
     T, D = 3, 36
-    base, batch = _small_agent_and_labelled_batch(T, D, bc_weight=2.5)
+    base, batch = small_sac_and_labelled_batch(T, D, bc_weight=2.5)
     agents = {w: SAC(base.__class__(**{**base.__dict__, "bc_turn_weight": w}), D)
               for w in (1.0, 0.3, 0.0)}
     st = agents[1.0].init(jax.random.PRNGKey(0))
@@ -166,7 +143,7 @@ def test_the_absolute_bc_loss_is_the_mean_absolute_error_with_the_turn_weight():
     from ctsac_jax.sac import SAC
 
     T, D = 3, 36
-    base, batch = _small_agent_and_labelled_batch(T, D, bc_weight=2.5)
+    base, batch = small_sac_and_labelled_batch(T, D, bc_weight=2.5)
     sq = SAC(base, D)
     st = sq.init(jax.random.PRNGKey(0))
     key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
@@ -186,18 +163,11 @@ def test_the_q_filter_keeps_the_labels_the_critics_prefer():
     """agent.bc_filter: the regression counts only where min(Q1, Q2) at the demonstrator's
     action exceeds it at the policy's sampled action (recomputed here from the critics), and
     the other losses do not change."""
-    from batches import random_batch
-
     from ctsac_jax import networks
-    from ctsac_jax.config import AgentConfig
     from ctsac_jax.sac import SAC
 
     T, D, B = 3, 36, 64
-    base = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
-                       dec_layers=1, dropout=0.0, critic_network="history_mlp",
-                       critic_hidden=(32, 32), temperature="learned", alpha0=0.1, bc_weight=2.5)
-    batch = random_batch(B, T, D, seed=3)
-    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T, 2)), jnp.float32)
+    base, batch = small_sac_and_labelled_batch(T, D, B, bc_weight=2.5)
     plain, filt = SAC(base, D), SAC(base.__class__(**{**base.__dict__, "bc_filter": True}), D)
     st = plain.init(jax.random.PRNGKey(0))
     key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)

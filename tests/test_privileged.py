@@ -7,19 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from batches import small_sac_and_labelled_batch
+
 from ctsac_jax import config as C
 from ctsac_jax.config import ConfigError
 from envs import expert, path_field, privileged
-from envs.config import EnvConfig
 from envs.nav_env import NavEnv
-
-
-@pytest.fixture(scope="module")
-def field_bank():
-    from envs.worlds import build_bank
-
-    cfg = EnvConfig(worlds_per_level=2, pairs_per_world=8, progress_path=True)
-    return cfg, build_bank(jax.random.PRNGKey(5), cfg)
 
 
 def _states(cfg, bank, n=24):
@@ -63,18 +56,10 @@ def test_the_row_is_the_demonstrators_action_the_free_path_and_the_room(field_ba
 
 
 def _agent_and_batch(mode, T=3, D=36, B=32):
-    from batches import random_batch
-
-    from ctsac_jax.config import AgentConfig
     from ctsac_jax.sac import SAC
 
-    a = AgentConfig(network="transformer", history=T, embed=16, heads=2, enc_layers=1,
-                    dec_layers=1, dropout=0.0, critic_network="history_mlp",
-                    critic_hidden=(32, 32), temperature="learned", alpha0=0.1, bc_weight=2.5,
-                    critic_priv=mode)
-    batch = random_batch(B, T, D, seed=3)
-    batch["label"] = jnp.asarray(np.random.default_rng(4).uniform(-1, 1, (B, T + 1, 4)),
-                                 jnp.float32)
+    a, batch = small_sac_and_labelled_batch(T, D, B, label_shape=(T + 1, 4), bc_weight=2.5,
+                                            critic_priv=mode)
     return SAC(a, D), batch
 
 
