@@ -90,6 +90,14 @@ class AgentConfig:
     # that plus the free path's length to the goal and the room around the robot. Needs the
     # demonstrator's labels (agent.bc_weight > 0)
     critic_priv: str = "none"
+    # (ours, SAC only; 0 = off) categorical critics (C51; ctsac_jax/categorical.py): V, V target
+    # and both Q read out critic_atoms logits over returns evenly spaced on critic_vrange (in
+    # units of the scaled reward) and learn by cross-entropy to the projected target
+    # distribution; the actor and the Q-filter read its mean. V's target is the distribution of
+    # the critic whose mean is the smaller at the sampled action, shifted by -alpha log pi.
+    # The range holds a collision's -100 and the goal's 120 plus up to 140 of progress
+    critic_atoms: int = 0
+    critic_vrange: Tuple[float, ...] = (-150.0, 250.0)
     # (ours, SAC only; 0 = off) Polyak rate, per actor update, of an averaged copy of the actor
     # that validation, checkpoints' policy and the end-of-run evaluation use (sac.eval_params);
     # the live actor still acts while training
@@ -336,6 +344,12 @@ def validate(cfg: Config) -> Config:
     need(a.critic_priv == "none" or a.bc_weight > 0, "agent.critic_priv",
          "reads the demonstrator's labels: needs agent.bc_weight > 0 (or set "
          "agent.critic_priv=none)")
+    need(a.critic_atoms == 0 or 3 <= a.critic_atoms <= 1001, "agent.critic_atoms",
+         "must be 0 (scalar critics) or lie in 3..1001")
+    need(a.critic_atoms == 0 or a.algo == "sac", "agent.critic_atoms",
+         "categorical critics are SAC's only (agent.algo=sac)")
+    need(len(a.critic_vrange) == 2 and a.critic_vrange[0] < a.critic_vrange[1],
+         "agent.critic_vrange", "must be LO,HI with LO < HI (returns, scaled reward units)")
     d = a.actor_lr_decay
     need(len(d) in (0, 3), "agent.actor_lr_decay",
          "must be empty (off) or FROM,TO,FACTOR (updates, updates, lr multiplier)")

@@ -7,6 +7,10 @@ read, exactly as when acting (networks.py), and take no loss.
         successor is not stored (they are masked, not treated as terminal);
   V:    1/2 (V(h) - [min_i Q_i(h, a~) - alpha * log pi(a~|h)])^2;
   actor: alpha * log pi(a~|h) - min_i Q_i(h, a~).
+With agent.critic_atoms > 0 (ours) V, V target and Q are categorical (ctsac_jax/categorical.py):
+the squared errors become cross-entropies to the same targets as projected distributions (V's:
+the smaller-mean critic's distribution at a~ shifted by -alpha log pi; Q's: r + gamma^n (1 -
+term) times V target's atoms), and the actor's min_i Q_i is the smaller of the two means.
 h is the window of T observations ending at the current step (for Q, with the stored actions
 of the burn-in steps and the action being scored at the last step); h' the window one step on.
 Fusion (small models are launch-bound): V, V target, Q1, Q2 share one architecture (V reads a
@@ -29,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ctsac_jax import networks
+from ctsac_jax import categorical, networks
 from ctsac_jax.config import label_dim
 from ctsac_jax.networks import segment_ids
 
@@ -135,7 +139,9 @@ class SAC:
         self.cfg = a = agent_cfg
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor_net = networks.make_net(a, 2 * act_dim)
-        self.critic_net = networks.make_net(a, 1, a.critic_network or a.network)
+        # agent.critic_atoms > 0: each critic reads out that many logits (ctsac_jax/categorical.py)
+        self.atoms = a.critic_atoms
+        self.critic_net = networks.make_net(a, max(1, self.atoms), a.critic_network or a.network)
         # the label row's columns the critics read beside the observation (agent.critic_priv)
         self.priv_dim = 0 if a.critic_priv == "none" else label_dim(a)
         # Learning rate 1 here, the state's hp["lr"] applied in update(): see scaled().
@@ -243,17 +249,34 @@ class SAC:
             segs += [seg, seg]
             train += [False, False]
         out = jax.vmap(lambda p, xi, si, ti, k: self.critic_net.apply(
-            {"params": p}, xi, si, ti, rngs={"dropout": k})[:, -1, 0])(
+            {"params": p}, xi, si, ti, rngs={"dropout": k})[:, -1])(
             jax.tree.map(lambda *p: jnp.stack(p), *nets), jnp.stack(x), jnp.stack(segs),
-            jnp.array(train), jax.random.split(k_drop_c, len(x)))
-        v, v_next, q1, q2, q1_pi, q2_pi = out[:6]  # each (B,): the last step of its window
-        min_q_pi = jnp.minimum(q1_pi, q2_pi)
-        v_goal = sg(min_q_pi - alpha * logp)
-        loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
+            jnp.array(train), jax.random.split(k_drop_c, len(x)))  # (networks, B, out)
         ret, boot, mask = n_step_target(batch["reward"][:, T - 1:], batch["term"][:, T - 1:],
                                         batch["trunc"][:, T - 1:], hp["gamma"])
-        y = sg(hp["reward_scale"] * ret + boot * v_next)
-        loss_q = 0.5 * jnp.sum(mask * ((q1 - y) ** 2 + (q2 - y) ** 2)) / jnp.maximum(mask.sum(), 1)
+        if self.atoms:
+            logits = out
+            z = categorical.support(self.atoms, self.cfg.critic_vrange)
+            out = categorical.expectation(logits, z)
+        else:
+            out = out[..., 0]
+        v, v_next, q1, q2, q1_pi, q2_pi = out[:6]  # each (B,): the last step of its window
+        min_q_pi = jnp.minimum(q1_pi, q2_pi)
+        if self.atoms:  # C51: cross-entropy to the projected target distributions
+            probs = jax.nn.softmax(logits, -1)
+            p_pi = jnp.where((q1_pi <= q2_pi)[:, None], probs[4], probs[5])
+            v_goal = sg(categorical.project(z[None] - alpha * logp[:, None], p_pi, z))
+            loss_v = jnp.mean(categorical.cross_entropy(v_goal, logits[0]))
+            y = sg(categorical.project(hp["reward_scale"] * ret[:, None] + boot[:, None] * z[None],
+                                       probs[1], z))
+            ce = categorical.cross_entropy(y, logits[2]) + categorical.cross_entropy(y, logits[3])
+            loss_q = jnp.sum(mask * ce) / jnp.maximum(mask.sum(), 1)
+        else:
+            v_goal = sg(min_q_pi - alpha * logp)
+            loss_v = 0.5 * jnp.mean((v - v_goal) ** 2)
+            y = sg(hp["reward_scale"] * ret + boot * v_next)
+            loss_q = 0.5 * jnp.sum(mask * ((q1 - y) ** 2 + (q2 - y) ** 2)) / jnp.maximum(
+                mask.sum(), 1)
         loss_pi = jnp.mean(alpha * logp - min_q_pi)
         aux = dict(loss_v=loss_v, loss_q=loss_q, loss_pi=loss_pi, entropy=-jnp.mean(logp),
                    q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))

@@ -38,6 +38,7 @@ OUT_OF_RANGE = {
     "agent.bc_filter": ["true"],  # needs agent.bc_weight > 0, 0 in BASE
     "agent.bc_filter_from": ["0", "7", "3"],  # 3: needs agent.bc_filter, off in BASE
     "agent.critic_priv": ["map", "state"],  # state: needs agent.bc_weight > 0, 0 in BASE
+    "agent.critic_atoms": ["2", "-1", "1002"], "agent.critic_vrange": ["1", "5,5", "3,-3", "1,2,3"],
     "agent.actor_avg": ["-0.1", "1"], "agent.actor_lr_decay": ["1", "2,1,0.5", "1,2,0", "1,2,3,4"],
     "agent.td3_policy_noise": ["-0.1"], "agent.td3_noise_clip": ["-0.5"],
     "agent.td3_expl_noise": ["1", "-1,0.1", "1,0.1,0"], "agent.td3_expl_decay_steps": ["0"],
