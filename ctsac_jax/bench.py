@@ -209,7 +209,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
     import dataclasses
 
     from ctsac_jax import config as config_mod
-    from ctsac_jax.config import AgentConfig, Config, TrainConfig, validate
+    from ctsac_jax.config import AgentConfig, Config, TrainConfig, label_dim, validate
     from ctsac_jax.sac import SAC
     from envs.config import EnvConfig
 
@@ -220,23 +220,27 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
             kw = dict(embed=E, batch_size=B)
             if dtype:
                 kw["compute_dtype"] = dtype
-            todo.append((name, AgentConfig(**kw)))
+            todo.append((name, AgentConfig(**kw), 36))
     for name, bs in configs:
-        a0 = validate(config_mod.apply_overrides(config_mod.load(name), list(overrides))).agent
+        c0 = validate(config_mod.apply_overrides(config_mod.load(name), list(overrides)))
         for B in bs:
-            todo.append((name, dataclasses.replace(a0, batch_size=B, **(
-                dict(compute_dtype=dtype) if dtype else {}))))
-    for name, a in todo:
+            # the config's own observation size (segment means, memories widen it)
+            todo.append((name, dataclasses.replace(c0.agent, batch_size=B, **(
+                dict(compute_dtype=dtype) if dtype else {})), c0.env.obs_size))
+    for name, a, D in todo:
         E, B = a.embed, a.batch_size
-        sac = SAC(a, 36)
+        sac = SAC(a, D)
         st = sac.init(jax.random.PRNGKey(0))
         T = sac.window()  # transitions per window: history + n_step - 1
         rng = np.random.default_rng(0)
-        batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, 36)), jnp.float32),
+        batch = dict(obs=jnp.asarray(rng.uniform(0, 1, (B, T + 1, D)), jnp.float32),
                      first=jnp.asarray(rng.uniform(size=(B, T + 1)) < 0.05),
                      action=jnp.asarray(rng.uniform(-1, 1, (B, T, 2)), jnp.float32),
                      reward=jnp.asarray(rng.normal(size=(B, T)), jnp.float32),
                      term=jnp.zeros((B, T), bool), trunc=jnp.zeros((B, T), bool))
+        if label_dim(a):  # the demonstrator's rows (agent.bc_weight, agent.critic_priv)
+            batch["label"] = jnp.asarray(rng.uniform(-1, 1, (B, T + 1, label_dim(a))),
+                                         jnp.float32)
         upd = jax.jit(sac.update)
         t = time.perf_counter()
         c = upd.lower(st, batch, jax.random.PRNGKey(1), 1.0).compile()
@@ -252,7 +256,7 @@ def bench_train(sizes=(("compact", 128), ("paper", 1024)), batches=(256,), robot
         _sync(st)
         sec = (time.perf_counter() - t) / reps
         prof = device_kernels(c, (st, batch, jax.random.PRNGKey(4), 1.0), n_calls=5, top=5)
-        out["updates"].append(dict(size=name, embed=E, batch=B, dtype=a.compute_dtype,
+        out["updates"].append(dict(size=name, embed=E, batch=B, obs=D, dtype=a.compute_dtype,
                                    critic=a.critic_network or a.network, history=a.history,
                                    attention=a.attention, optimizer=a.optimizer,
                                    ms_per_update=1000 * sec, updates_per_s=1 / sec,

@@ -16,6 +16,17 @@ def test_set_reaches_the_timed_agent(tmp_path, capsys):
     assert row["ms_per_update"] > 0
 
 
+def test_a_config_with_the_demonstrator_is_timed(tmp_path):
+    """The CPU default's agent reads the demonstrator's label rows (agent.bc_weight,
+    agent.critic_priv) and a wider observation than 36: the timed batch has both."""
+    out = tmp_path / "b.json"
+    bench.main(["train", "--configs", "cpu:8", "--json", str(out)])
+    row = json.loads(out.read_text())["updates"][0]
+    from ctsac_jax import config as C
+    assert row["obs"] == C.load("cpu").env.obs_size != 36
+    assert row["ms_per_update"] > 0
+
+
 @pytest.mark.fault
 @pytest.mark.parametrize("args, says", [
     (["--configs", "smoke:0"], "batch sizes must be positive"),
