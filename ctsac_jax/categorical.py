@@ -20,11 +20,6 @@ def support(atoms: int, vrange) -> jax.Array:
     return jnp.linspace(lo, hi, atoms, dtype=jnp.float32)
 
 
-def expectation(logits, z):
-    """The distribution's mean, (...,) from logits (..., K)."""
-    return jnp.sum(jax.nn.softmax(logits, -1) * z, -1)
-
-
 def project(values, probs, z):
     """C51's projection: the mass probs[b, j] sits at return values[b, j] (off the support in
     general); each is clipped to [z_0, z_{K-1}] and split between its two neighbouring atoms in

@@ -254,16 +254,16 @@ class SAC:
             jnp.array(train), jax.random.split(k_drop_c, len(x)))  # (networks, B, out)
         ret, boot, mask = n_step_target(batch["reward"][:, T - 1:], batch["term"][:, T - 1:],
                                         batch["trunc"][:, T - 1:], hp["gamma"])
-        if self.atoms:
+        if self.atoms:  # each network's distribution and its mean
             logits = out
             z = categorical.support(self.atoms, self.cfg.critic_vrange)
-            out = categorical.expectation(logits, z)
+            probs = jax.nn.softmax(logits, -1)
+            out = jnp.sum(probs * z, -1)
         else:
             out = out[..., 0]
         v, v_next, q1, q2, q1_pi, q2_pi = out[:6]  # each (B,): the last step of its window
         min_q_pi = jnp.minimum(q1_pi, q2_pi)
         if self.atoms:  # C51: cross-entropy to the projected target distributions
-            probs = jax.nn.softmax(logits, -1)
             p_pi = jnp.where((q1_pi <= q2_pi)[:, None], probs[4], probs[5])
             v_goal = sg(categorical.project(z[None] - alpha * logp[:, None], p_pi, z))
             loss_v = jnp.mean(categorical.cross_entropy(v_goal, logits[0]))

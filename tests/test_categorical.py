@@ -68,7 +68,9 @@ def test_critics_read_out_atoms_and_every_parameter_gets_a_gradient():
     st = agent.init(jax.random.PRNGKey(0))
     last = [p for p in jax.tree.leaves(st.critic) if p.ndim == 2][-1]  # the output bias
     assert last.shape == (3, 21)
-    (loss, aux), (g_a, g_c) = jax.value_and_grad(agent._losses, argnums=(0, 1), has_aux=True)(
+    # jitted: op by op the same gradient took 27 s on a 2-core CPU
+    (loss, aux), (g_a, g_c) = jax.jit(jax.value_and_grad(agent._losses, argnums=(0, 1),
+                                                         has_aux=True))(
         st.actor, st.critic, st, batch, jax.random.PRNGKey(1), 0.1)
     assert np.isfinite(float(loss))
     for k in ("loss_v", "loss_q", "loss_pi", "q", "v"):
