@@ -2,11 +2,12 @@
 success in blocks of chunks, the outcome rates over the last chunks of the final stage, and
 (--same-as) whether another run logged the same values, (--mean KEY) a logged value's mean by
 blocks of chunks, (--between LO HI) a level's success over the chunks that ended at env steps
-in (LO, HI], the same span for runs of different lengths.
+in (LO, HI], the same span for runs of different lengths, (--window STAGE) the curriculum
+window's success over that stage's chunks whose window was full, and its sound tests there.
 
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3] [--mean loss_bc]
-                                  [--between 198400 273600 --level 6]
+                                  [--between 198400 273600 --level 6] [--window 6]
 
 RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed
 if present)."""
@@ -100,6 +101,24 @@ def key_blocks(recs, key: str, block: int):
     return [sum(vals[i:i + block]) / len(vals[i:i + block]) for i in range(0, len(vals), block)]
 
 
+def window_stats(recs, stage: int):
+    """Over the chunks of `stage` whose window held as many episodes as it ever did (full):
+    (chunks, median, 90th percentile, highest, env steps at the first highest, sound tests run
+    in the stage), or None where the stage has no such chunk."""
+    import numpy as np
+
+    inside = [r for r in recs if r.get("stage") == stage and "window_success_rate" in r]
+    if not inside:
+        return None
+    full = max(r.get("window_episodes", 0) for r in inside)
+    rows = [r for r in inside if r.get("window_episodes", 0) == full]
+    sr = np.array([r["window_success_rate"] for r in rows])
+    best = rows[int(np.argmax(sr))]
+    tests = inside[-1].get("curriculum/tests", 0)  # the curriculum counts them stage by stage
+    return (len(rows), float(np.median(sr)), float(np.quantile(sr, 0.9)), float(sr.max()),
+            int(best["env_steps"]), int(tests))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run")
@@ -114,6 +133,8 @@ def main(argv=None):
                     help="also: --level's success over the chunks ending at env steps in (LO, HI]")
     ap.add_argument("--mean", action="append", default=[], metavar="KEY",
                     help="also: KEY's mean by --block chunks (e.g. loss_bc; repeatable)")
+    ap.add_argument("--window", type=int, default=0, metavar="STAGE",
+                    help="also: the window's success over STAGE's chunks with a full window")
     a = ap.parse_args(argv)
     if a.block < 1 or a.last < 1:
         sys.exit("error: --block and --last must be >= 1")
@@ -158,6 +179,12 @@ def main(argv=None):
         sr, n = between(recs, a.level, lo, hi)
         print(f"level {a.level} between {lo:,} and {hi:,} env steps: " + (
             f"success {sr:.3f} ({n})" if n else "no episode"))
+    if a.window:
+        w = window_stats(recs, a.window)
+        print(f"stage {a.window}'s window: " + ("no chunk" if w is None else
+              f"{w[0]} chunks with a full window, success median {w[1]:.3f}, 90th percentile "
+              f"{w[2]:.3f}, highest {w[3]:.3f} (first at {w[4]:,} env steps); {w[5]} sound "
+              f"tests in the stage"))
     stage, rates = last_rates(recs, a.last)
     print(f"last {a.last} chunks of stage {stage}: " + ", ".join(
         f"{k} {v:.2f}" for k, v in rates.items()))

@@ -75,3 +75,22 @@ def test_run_summary_between_counts_the_chunks_in_the_span_only(tmp_path):
                         str(tmp_path), "--between", "100", "500", "--level", "6"],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "before --between's 500" in r.stderr, r.stderr
+
+
+def test_run_summary_window_reads_the_stages_full_windows_and_its_tests(tmp_path):
+    """--window STAGE: the window's success over STAGE's chunks whose window was full (a stage's
+    first chunks fill it), median, 90th percentile and highest with its env steps, and the
+    sound tests the curriculum counted in the stage (it counts them stage by stage)."""
+    import json
+
+    rows = [(5, 200, 0.99, 4)] + [(6, 100, 0.99, 0)] + [
+        (6, 200, sr, t) for sr, t in ((0.80, 0), (0.90, 1), (0.85, 1), (0.95, 2), (0.70, 2))]
+    recs = [dict(env_steps=100 * (i + 1), time_s=float(i), stage=st, episodes=1, success=0.0,
+                 collision=0.0, timeout=0.0, window_success_rate=sr, window_episodes=n,
+                 **{"curriculum/tests": t}) for i, (st, n, sr, t) in enumerate(rows)]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    out = script("run_summary.py", str(tmp_path), "--window", "6")
+    assert ("stage 6's window: 5 chunks with a full window, success median 0.850, 90th "
+            "percentile 0.930, highest 0.950 (first at 600 env steps); 2 sound tests in the "
+            "stage\n") in out, out
+    assert "stage 4's window: no chunk\n" in script("run_summary.py", str(tmp_path), "--window", "4")
