@@ -87,7 +87,8 @@ class AgentConfig:
     # at every step of their window, what the simulator knows and the LiDAR may not show
     # (envs/privileged.py); the actor, and so the exported policy, still reads the observation
     # alone. "label": the demonstrator's action (its route, its slowing near walls); "state":
-    # that plus the free path's length to the goal and the room around the robot. Needs the
+    # that plus the free path's length to the goal and the room around the robot; "discs": that
+    # plus the two nearest moving discs' position and velocity relative to it. Needs the
     # demonstrator's labels (agent.bc_weight > 0)
     critic_priv: str = "none"
     # (ours, SAC only; 0 = off) categorical critics (C51; ctsac_jax/categorical.py): V, V target
@@ -274,7 +275,7 @@ def stop_note(cfg: "Config") -> str | None:
 
 # Values beside the demonstrator's 2-value action in each replayed transition's label row for
 # agent.critic_priv (envs/privileged.py writes them)
-PRIV_EXTRA = {"none": 0, "label": 0, "state": 2}
+PRIV_EXTRA = {"none": 0, "label": 0, "state": 2, "discs": 12}
 
 
 def label_dim(a: AgentConfig) -> int:
@@ -339,8 +340,8 @@ def validate(cfg: Config) -> Config:
          f"must lie in [1, {cfg.env.n_levels}] (a curriculum stage)")
     need(a.bc_filter_from == 1 or a.bc_filter, "agent.bc_filter_from",
          "is the stage from which agent.bc_filter applies: needs agent.bc_filter=true")
-    need(a.critic_priv in ("none", "label", "state"), "agent.critic_priv",
-         "must be none, label or state")
+    need(a.critic_priv in PRIV_EXTRA, "agent.critic_priv",
+         "must be none, label, state or discs")
     need(a.critic_priv == "none" or a.bc_weight > 0, "agent.critic_priv",
          "reads the demonstrator's labels: needs agent.bc_weight > 0 (or set "
          "agent.critic_priv=none)")

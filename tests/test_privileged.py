@@ -55,6 +55,38 @@ def test_the_row_is_the_demonstrators_action_the_free_path_and_the_room(field_ba
     assert (row[:, 3] > 0).all() and (row[:, 3] < privileged.ROOM_CAP).any()
 
 
+def test_the_discs_row_is_the_state_row_and_the_nearest_moving_discs(field_bank):
+    """"discs": the state's four values, then per nearest active disc (by the gap to its edge)
+    its centre and velocity relative to the robot in the robot's frame and a 1, zeros for the
+    slots no active disc fills; here against NumPy's rotation and sort. Late in an episode
+    (t past every disc's appearance) so that the levels with discs have them active, and the
+    robots driving (a reset's v is 0, where a relative velocity is the disc's own)."""
+    cfg, bank = field_bank
+    s = _states(cfg, bank, n=48)
+    s = s.replace(t=s.t + 10_000, robot=s.robot.replace(v=jnp.full_like(s.robot.v, 0.6)))
+    state = np.asarray(jax.vmap(lambda x: privileged.row(cfg, bank, x, "state"))(s))
+    row = np.asarray(jax.vmap(lambda x: privileged.row(cfg, bank, x, "discs"))(s))
+    assert row.shape == (48, 2 + C.PRIV_EXTRA["discs"])
+    np.testing.assert_array_equal(row[:, :4], state)
+    K, cap = privileged.DISCS, privileged.DISC_CAP
+    seen = np.zeros(K + 1, int)
+    for i in range(48):
+        th, v = float(s.robot.theta[i]), float(s.robot.v[i])
+        p = np.array([float(s.robot.x[i]), float(s.robot.y[i])])
+        rot = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])  # world -> robot
+        on = np.asarray(s.dyn_on[i])  # t is past every appearance
+        dp, dv, rad = (np.asarray(x[i], np.float64) for x in (s.dyn_pos, s.dyn_vel, s.dyn_rad))
+        idx = [j for j in np.argsort(np.linalg.norm(dp - p, axis=1) - rad) if on[j]][:K]
+        want = np.zeros((K, 5))
+        for slot, j in enumerate(idx):
+            want[slot, :2] = np.clip(rot @ (dp[j] - p), -cap, cap) / cap
+            want[slot, 2:4] = rot @ (dv[j] - v * np.array([np.cos(th), np.sin(th)])) / cfg.v_max
+            want[slot, 4] = 1.0
+        np.testing.assert_allclose(row[i, 4:].reshape(K, 5), want, atol=1e-5, err_msg=str(i))
+        seen[len(idx)] += 1
+    assert seen[0] > 0 and seen[K] > 0, seen  # states with no disc and with every slot filled
+
+
 def _agent_and_batch(mode, T=3, D=36, B=32):
     from ctsac_jax.sac import SAC
 
@@ -112,7 +144,7 @@ def test_the_trainer_stores_the_row(tmp_path):
 @pytest.mark.fault
 def test_the_option_is_checked():
     cfg = C.load("smoke")
-    with pytest.raises(ConfigError, match="agent.critic_priv: must be none, label or state"):
+    with pytest.raises(ConfigError, match="agent.critic_priv: must be none, label, state or discs"):
         C.validate(C.apply_overrides(cfg, ["agent.critic_priv=map"]))
     with pytest.raises(ConfigError, match="agent.critic_priv: reads the demonstrator's labels"):
         C.validate(C.apply_overrides(cfg, ["agent.critic_priv=state"]))
