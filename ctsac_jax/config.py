@@ -72,7 +72,11 @@ class AgentConfig:
     # (ours) the regression's per-dimension error: "squared" (tanh(mu) - a)^2, whose minimiser
     # over labels that one observation receives is their mean, or "absolute" |tanh(mu) - a|,
     # whose minimiser is their median: where maps that look alike send the demonstrator left in
-    # some and right in others, the mean is straight ahead and the median the commoner side
+    # some and right in others, the mean is straight ahead and the median the commoner side;
+    # "pre_tanh": the squared error of mu to atanh of the label (clipped to +-0.95), over
+    # atanh(0.95): on tanh(mu) the gradient fades by 1 - tanh(mu)^2 near the bounds (0.19 at
+    # tanh 0.9), where the demonstrator turns in 0.55-0.63 of its steps and the policy in 0.05
+    # (docs/LEVEL3.md section 29)
     bc_loss: str = "squared"
     # (ours, off) the Q-filter of Nair et al. 2018: the regression counts only at the replayed
     # states where both frozen critics' minimum at the demonstrator's action exceeds it at the
@@ -328,7 +332,8 @@ def validate(cfg: Config) -> Config:
     need(a.reward_scale > 0, "agent.reward_scale", "must be positive")
     need(a.bc_weight >= 0, "agent.bc_weight", "must be >= 0")
     need(0 <= a.bc_turn_weight <= 1, "agent.bc_turn_weight", "must lie in [0, 1]")
-    need(a.bc_loss in ("squared", "absolute"), "agent.bc_loss", "must be squared or absolute")
+    need(a.bc_loss in ("squared", "absolute", "pre_tanh"), "agent.bc_loss",
+         "must be squared, absolute or pre_tanh")
     need(0 <= a.actor_avg < 1, "agent.actor_avg", "must lie in [0, 1) (0: off)")
     need(a.actor_avg == 0 or a.algo == "sac", "agent.actor_avg",
          "averages SAC's actor only (agent.algo=sac)")

@@ -31,6 +31,7 @@ import functools
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from ctsac_jax import categorical, networks
@@ -54,6 +55,10 @@ class SACState:
     actor_avg: dict | None = None
 
 
+# agent.bc_loss=pre_tanh: labels clipped to +-BC_BOUND before atanh (the demonstrator's bang-bang
+# +-1 has no finite pre-image), the error divided by atanh(BC_BOUND) so that a label at the
+# bound against mu = 0 costs 1 as (tanh(0) - 0.95)^2 = 0.9 does
+BC_BOUND = 0.95
 AGENT_HYPER = ("lr", "tau", "gamma", "reward_scale", "alpha0", "target_entropy")
 
 
@@ -282,8 +287,11 @@ class SAC:
                    q=jnp.mean(q1), v=jnp.mean(v), logp=sg(jnp.mean(logp)))
         if self.cfg.bc_weight > 0:  # the demonstrator's action at the learned step (config.py)
             dims = jnp.array([1.0, self.cfg.bc_turn_weight])  # (v, w): config.bc_turn_weight
-            gap = jnp.tanh(mu) - label
-            err = jnp.sum(dims * (gap ** 2 if self.cfg.bc_loss == "squared" else jnp.abs(gap)), -1)
+            if self.cfg.bc_loss == "pre_tanh":  # config.py: the gradient does not fade at +-1
+                gap = (mu - jnp.arctanh(jnp.clip(label, -BC_BOUND, BC_BOUND))) / np.arctanh(BC_BOUND)
+            else:
+                gap = jnp.tanh(mu) - label
+            err = jnp.sum(dims * (jnp.abs(gap) if self.cfg.bc_loss == "absolute" else gap ** 2), -1)
             if q_filter:  # Q-filter (Nair et al. 2018): imitate only where the critics prefer it
                 keep = sg(jnp.minimum(out[6], out[7]) > min_q_pi).astype(err.dtype)
                 if "stage" in batch:  # the trainer's stage (agent.bc_filter_from > 1)

@@ -159,6 +159,27 @@ def test_the_absolute_bc_loss_is_the_mean_absolute_error_with_the_turn_weight():
     assert float(aux_sq["loss_bc"]) == pytest.approx(float(np.mean(np.sum(gap ** 2, -1))), rel=1e-5)
 
 
+def test_the_pre_tanh_bc_loss_regresses_mu_on_the_labels_pre_image():
+    """agent.bc_loss=pre_tanh: err = sum over (v, w) of weight x ((mu - atanh(clip(a, -0.95,
+    0.95))) / atanh(0.95))^2: an error in mu itself, whose gradient does not fade where tanh(mu)
+    nears the label's bound (on tanh(mu) it falls by 1 - tanh(mu)^2)."""
+    from ctsac_jax.sac import BC_BOUND, SAC
+
+    T, D = 3, 36
+    base, batch = small_sac_and_labelled_batch(T, D, bc_weight=2.5)
+    agent = SAC(base.__class__(**{**base.__dict__, "bc_loss": "pre_tanh",
+                                  "bc_turn_weight": 0.3}), D)
+    st = agent.init(jax.random.PRNGKey(0))
+    key, alpha = jax.random.PRNGKey(1), jnp.float32(0.1)
+    mu, _ = agent.improve(st.actor, batch)
+    lab = np.clip(np.asarray(batch["label"][:, T - 1], np.float64), -0.95, 0.95)
+    gap = (np.asarray(mu, np.float64) - np.arctanh(lab)) / np.arctanh(0.95)
+    _, aux = agent._losses(st.actor, st.critic, st, batch, key, alpha)
+    assert BC_BOUND == 0.95
+    want = np.mean(gap[:, 0] ** 2 + 0.3 * gap[:, 1] ** 2)
+    assert float(aux["loss_bc"]) == pytest.approx(float(want), rel=1e-4)
+
+
 def test_the_q_filter_keeps_the_labels_the_critics_prefer():
     """agent.bc_filter: the regression counts only where min(Q1, Q2) at the demonstrator's
     action exceeds it at the policy's sampled action (recomputed here from the critics), and
