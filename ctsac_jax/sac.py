@@ -288,7 +288,8 @@ class SAC:
         if self.cfg.bc_weight > 0:  # the demonstrator's action at the learned step (config.py)
             dims = jnp.array([1.0, self.cfg.bc_turn_weight])  # (v, w): config.bc_turn_weight
             if self.cfg.bc_loss == "pre_tanh":  # config.py: the gradient does not fade at +-1
-                gap = (mu - jnp.arctanh(jnp.clip(label, -BC_BOUND, BC_BOUND))) / np.arctanh(BC_BOUND)
+                pre = jnp.arctanh(jnp.clip(label, -BC_BOUND, BC_BOUND))
+                gap = (mu - pre) / np.arctanh(BC_BOUND)
             else:
                 gap = jnp.tanh(mu) - label
             err = jnp.sum(dims * (jnp.abs(gap) if self.cfg.bc_loss == "absolute" else gap ** 2), -1)
