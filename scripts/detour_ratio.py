@@ -37,24 +37,33 @@ def ratios(bank, fields, env_cfg):
     return out
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def training_bank(prog: str, doc: str, argv=None):
+    """(config, bank) from `[--config CFG] [section.field=value ...]`: the bank `python -m
+    ctsac_jax.train` builds with them (from the bank store when it is there), for the scripts
+    that read its pairs' path fields (this one, goal_excess.py); "training bank (...)" printed."""
+    ap = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
     ap.add_argument("--config", default="cpu")
     ap.add_argument("overrides", nargs="*")
     a = ap.parse_args(argv)
     try:
         cfg = C.validate(C.apply_overrides(C.load(a.config), a.overrides))
     except C.ConfigError as e:
-        sys.exit(f"detour_ratio: {e}")
+        sys.exit(f"{prog}: {e}")
     if not cfg.env.progress_path:
-        sys.exit("detour_ratio: the config has no path fields (env.progress_path=false)")
+        sys.exit(f"{prog}: the config has no path fields (env.progress_path=false)")
     from ctsac_jax.bank_store import load_or_build
     from ctsac_jax.trainer import bank_key
-    from envs import path_field
-    from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
     bank, how = load_or_build(bank_key(cfg), cfg.env)
     print(f"training bank ({how})")
+    return cfg, bank
+
+
+def main(argv=None):
+    cfg, bank = training_bank("detour_ratio", __doc__, argv)
+    from envs import path_field
+    from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
+
     tr = ratios(bank, np.asarray(bank.goal_path), cfg.env)
     ls, lc = np.asarray(bank.level_start), np.asarray(bank.level_count)
     print("| level | pairs | ratio median | p90 | max | ratio > 1.5 | ratio > 2 | path > 30 m "

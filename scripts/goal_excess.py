@@ -12,15 +12,12 @@ builds (loaded from the bank store when it is there); the config needs env.progr
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from ctsac_jax import config as C  # noqa: E402
 
 _STEPS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
 
@@ -68,23 +65,11 @@ def bank_excess(bank, fields, cfg_env) -> list:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default="cpu")
-    ap.add_argument("overrides", nargs="*")
-    a = ap.parse_args(argv)
-    try:
-        cfg = C.validate(C.apply_overrides(C.load(a.config), a.overrides))
-    except C.ConfigError as e:
-        sys.exit(f"goal_excess: {e}")
-    if not cfg.env.progress_path:
-        sys.exit("goal_excess: the config has no path fields (env.progress_path=false)")
-    from ctsac_jax.bank_store import load_or_build
-    from ctsac_jax.trainer import bank_key
+    from detour_ratio import training_bank
     from envs import path_field
     from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
-    bank, how = load_or_build(bank_key(cfg), cfg.env)
-    print(f"training bank ({how})")
+    cfg, bank = training_bank("goal_excess", __doc__, argv)
     tr = bank_excess(bank, np.asarray(bank.goal_path), cfg.env)
     ls, lc = np.asarray(bank.level_start), np.asarray(bank.level_count)
     print("| level | pairs | excess median (m) | p90 | p99 | max | > 2 m | > 4 m | > 6 m |\n"

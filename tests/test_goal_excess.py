@@ -1,6 +1,6 @@
-"""scripts/goal_excess.py: the shortest path's retreat from its closest approach to the goal."""
+"""scripts/goal_excess.py: the shortest path's retreat from its closest approach to the goal, on
+a field from the NumPy Dijkstra of envs/numpy_ref.py."""
 
-import heapq
 import math
 import os
 import sys
@@ -13,28 +13,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 
 import goal_excess  # noqa: E402
 
-UNREACHABLE = 1e6
+from envs import numpy_ref  # noqa: E402
 
-
-def dijkstra(free: np.ndarray, goal_cell, cc: float) -> np.ndarray:
-    """8-connected path distance (m) to goal_cell (row, col) through free cells, plain NumPy."""
-    n = free.shape[0]
-    d = np.full(free.shape, UNREACHABLE)
-    d[goal_cell] = 0.0
-    heap = [(0.0, goal_cell)]
-    while heap:
-        du, (i, j) = heapq.heappop(heap)
-        if du > d[i, j]:
-            continue
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                a, b = i + di, j + dj
-                if (di or dj) and 0 <= a < n and 0 <= b < n and free[a, b]:
-                    nd = du + math.hypot(di, dj) * cc
-                    if nd < d[a, b]:
-                        d[a, b] = nd
-                        heapq.heappush(heap, (nd, (a, b)))
-    return d
+UNREACHABLE = 1e6  # path_field's; numpy_ref marks walls inf, above it
 
 
 def wall_world():
@@ -43,7 +24,7 @@ def wall_world():
     free = np.ones((20, 20), bool)
     free[:16, 10] = False
     start, goal = (8.5, 1.5), (11.5, 1.5)
-    return free, dijkstra(free, (1, 11), 1.0), start, goal
+    return free, numpy_ref.path_distance(free, goal, 1.0), start, goal
 
 
 def test_excess_of_a_path_that_turns_back():
