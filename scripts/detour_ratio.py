@@ -59,19 +59,23 @@ def training_bank(prog: str, doc: str, argv=None):
     return cfg, bank
 
 
+def by_level(bank, per_world):
+    """(level 1-6, the rows of per_world[w] of the level's worlds stacked) for each level."""
+    ls, lc = np.asarray(bank.level_start), np.asarray(bank.level_count)
+    for L in range(len(ls)):
+        yield L + 1, np.concatenate([per_world[w] for w in range(ls[L], ls[L] + lc[L])])
+
+
 def main(argv=None):
     cfg, bank = training_bank("detour_ratio", __doc__, argv)
     from envs import path_field
     from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
-    tr = ratios(bank, np.asarray(bank.goal_path), cfg.env)
-    ls, lc = np.asarray(bank.level_start), np.asarray(bank.level_count)
     print("| level | pairs | ratio median | p90 | max | ratio > 1.5 | ratio > 2 | path > 30 m "
           "| straight median (m) |\n|---|---|---|---|---|---|---|---|---|")
-    for L in range(len(ls)):
-        r = np.concatenate([tr[w] for w in range(ls[L], ls[L] + lc[L])])
+    for L, r in by_level(bank, ratios(bank, np.asarray(bank.goal_path), cfg.env)):
         q = np.quantile(r[:, 0], [0.5, 0.9])
-        print(f"| {L + 1} | {len(r)} | {q[0]:.2f} | {q[1]:.2f} | {r[:, 0].max():.2f} | "
+        print(f"| {L} | {len(r)} | {q[0]:.2f} | {q[1]:.2f} | {r[:, 0].max():.2f} | "
               f"{np.mean(r[:, 0] > 1.5):.3f} | {np.mean(r[:, 0] > 2):.3f} | "
               f"{int(np.sum(r[:, 2] > 30))} | {np.median(r[:, 1]):.1f} |")
     tb = build_test_bank(cfg.env)

@@ -65,19 +65,16 @@ def bank_excess(bank, fields, cfg_env) -> list:
 
 
 def main(argv=None):
-    from detour_ratio import training_bank
+    from detour_ratio import by_level, training_bank
     from envs import path_field
     from envs.test_worlds import TEST_WORLD_NAMES, build_test_bank
 
     cfg, bank = training_bank("goal_excess", __doc__, argv)
-    tr = bank_excess(bank, np.asarray(bank.goal_path), cfg.env)
-    ls, lc = np.asarray(bank.level_start), np.asarray(bank.level_count)
     print("| level | pairs | excess median (m) | p90 | p99 | max | > 2 m | > 4 m | > 6 m |\n"
           "|---|---|---|---|---|---|---|---|---|")
-    for L in range(len(ls)):
-        e = np.concatenate([tr[w] for w in range(ls[L], ls[L] + lc[L])])
+    for L, e in by_level(bank, bank_excess(bank, np.asarray(bank.goal_path), cfg.env)):
         q = np.quantile(e, [0.5, 0.9, 0.99])
-        print(f"| {L + 1} | {len(e)} | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | {e.max():.2f} | "
+        print(f"| {L} | {len(e)} | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | {e.max():.2f} | "
               f"{np.mean(e > 2):.3f} | {np.mean(e > 4):.3f} | {np.mean(e > 6):.3f} |")
     tb = build_test_bank(cfg.env)
     te = bank_excess(tb, np.asarray(path_field.bank_fields(tb, cfg.env)), cfg.env)
