@@ -2,7 +2,7 @@
 test worlds (issue 24, docs/LEVEL3.md section 34): along each pair's shortest path (steepest
 descent of its path field, envs/path_field.py, coarse cells) the straight distance to the goal,
 and its excess over the closest approach so far, max over the path. A path that closes to 5 m
-and must then climb back to 13 m (T6's last corridor) has an excess of 8 m: a policy that reads
+and must then climb back to 13 m has an excess of 8 m: a policy that reads
 the goal's direction and a LiDAR scan has to drive 8 m away from where it was nearest.
 
     python scripts/goal_excess.py [--config cpu] [section.field=value ...]
@@ -25,16 +25,20 @@ _STEPS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 
 def trace(field: np.ndarray, start, cc: float, unreachable: float) -> np.ndarray:
     """(n, 2) coarse cell centres (m) of the steepest-descent path from `start` (x, y in m) on
     `field` ((Gc, Gc) path distances, row = y), ending where no neighbour is lower (the goal's
-    cell). The start's own cell first, as path_field.lookup's best cell would not always be."""
+    cell). It begins in the start's own cell, or in that cell's lowest neighbour where the
+    start's cell is blocked."""
     Gc = field.shape[0]
+
+    def lowest_neighbour(i, j):
+        return min(((i + di, j + dj) for di, dj in _STEPS if 0 <= i + di < Gc and 0 <= j + dj < Gc),
+                   key=lambda c: field[c])
+
     j, i = (np.clip(np.floor(np.asarray(start) / cc).astype(int), 0, Gc - 1))
-    if field[i, j] >= unreachable:  # the start's cell is blocked: its best neighbour
-        nb = [(i + di, j + dj) for di, dj in _STEPS if 0 <= i + di < Gc and 0 <= j + dj < Gc]
-        i, j = min(nb, key=lambda c: field[c])
+    if field[i, j] >= unreachable:
+        i, j = lowest_neighbour(i, j)
     cells = [(i, j)]
     for _ in range(Gc * Gc):
-        nb = [(i + di, j + dj) for di, dj in _STEPS if 0 <= i + di < Gc and 0 <= j + dj < Gc]
-        ni, nj = min(nb, key=lambda c: field[c])
+        ni, nj = lowest_neighbour(i, j)
         if field[ni, nj] >= field[i, j]:
             break
         i, j = ni, nj
