@@ -116,6 +116,13 @@ class EnvConfig:
     # which asks for no such detour. 0 = off, the levels as drawn.
     serpentine_share: float = 0.0
     serpentine_levels: Tuple[int, ...] = (6,)
+    # (ours, issue 24) Dead-end starts (envs/worlds.py _pocket): in the levels listed this share
+    # of the worlds holds a pocket 9-13 m deep (deeper than the LiDAR's 6 m), open at one end,
+    # in place of the level's walls, and its last DEADEND_PAIRS pairs start inside the pocket
+    # near its opening with the goal behind its closed end: the free path leads back out first.
+    # T6 starts so (a corridor closed 15 m down); the training levels never did. 0 = off.
+    deadend_share: float = 0.0
+    deadend_levels: Tuple[int, ...] = (6,)
     turn_threshold: float = 0.5  # eq. 3
     wander_delta: float = 0.4  # eq. 6-7, Manhattan threshold
     # (ours) The paper stores every position; consecutive ones are 0.1 m apart at full speed,
@@ -261,6 +268,10 @@ def validate(cfg: EnvConfig) -> EnvConfig:
     need(len(cfg.serpentine_levels) >= 1
          and all(isinstance(x, int) and 1 <= x <= 6 for x in cfg.serpentine_levels),
          "serpentine_levels", "must list levels among 1-6")
+    need(0 <= cfg.deadend_share <= 1, "deadend_share", "must lie in [0, 1] (0: off)")
+    need(len(cfg.deadend_levels) >= 1
+         and all(isinstance(x, int) and 1 <= x <= 6 for x in cfg.deadend_levels),
+         "deadend_levels", "must list levels among 1-6")
     need(cfg.detour_share == 0 or cfg.progress_path, "detour_share",
          "detour pairs are chosen on the pairs' path fields: set env.progress_path=true")
     for lam in ("lambda1", "lambda2", "lambda3", "lambda4", "lambda5", "lambda6", "lambda7",

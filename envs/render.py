@@ -231,9 +231,12 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--serpentine", action="store_true",
                     help="with --level: a serpentine world of that level (env.serpentine_share=1)")
+    ap.add_argument("--deadend", action="store_true",
+                    help="with --level: a dead-end world of that level (env.deadend_share=1)")
     a = ap.parse_args(argv)
-    if a.serpentine and not a.level:
-        ap.error("--serpentine draws a training level's world: give --level N")
+    for flag in ("serpentine", "deadend"):
+        if getattr(a, flag) and not a.level:
+            ap.error(f"--{flag} draws a training level's world: give --level N")
     if a.pair_distances:
         out, stats, tests = pair_distances(a.pair_distances, a.worlds, a.seed)
         for r in stats:
@@ -256,6 +259,10 @@ def main(argv=None):
         from envs.config import EnvConfig
 
         cfg = EnvConfig(serpentine_share=1.0, serpentine_levels=(a.level,))
+    if a.deadend:
+        from envs.config import EnvConfig
+
+        cfg = (cfg or EnvConfig()).replace(deadend_share=1.0, deadend_levels=(a.level,))
     print(render(kind, i, a.out or f"{kind}{i}.png", a.seed, cfg))
     return 0
 

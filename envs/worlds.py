@@ -141,9 +141,47 @@ def _serpentine(key, cfg: EnvConfig, share: float):
     return walls, gaps, on
 
 
-def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0):
+DEADEND_PAIRS = 8  # pairs of a dead-end world that start in its pocket: a quarter of 32
+POCKET_DEPTH = (9.0, 12.0)  # m, opening to closed end: deeper than the LiDAR's 6 m
+POCKET_HALF = (1.0, 1.6)  # m, inner half width: corridors 2-3.2 m wide
+POCKET_IN = (1.0, 2.5)  # m a start lies inside the opening: its closed end 6.5-11 m ahead
+POCKET_BEHIND = (1.5, 2.5)  # m the goal lies beyond the closed end
+
+
+def _pocket(key, cfg: EnvConfig, share: float):
+    """A dead end (ours, issue 24): a corridor closed at one end, deeper than the LiDAR
+    reaches, and DEADEND_PAIRS start/goal pairs that start inside it near its opening with the
+    goal behind its closed end, so that the way leads back out of the opening and round an
+    arm, as T6's first corridor does. (walls (3, 6), pairs (DEADEND_PAIRS, 4), whether this
+    world is one.) Drawn from its own key, so the level's other shapes stay as they are."""
+    S, K = cfg.arena_size, DEADEND_PAIRS
+    k_on, k_phi, k_c, k_d, k_h, k_in, k_ia, k_b, k_ba = jax.random.split(key, 9)
+    on = jax.random.bernoulli(k_on, share)
+    phi = _u(k_phi, (), -np.pi, np.pi)
+    u = jnp.stack([jnp.cos(phi), jnp.sin(phi)])  # from the closed end to the opening
+    n = jnp.stack([-u[1], u[0]])
+    depth, half = _u(k_d, (), *POCKET_DEPTH), _u(k_h, (), *POCKET_HALF)
+    # Centred a metre towards the opening, so the goal behind the closed end stays inside.
+    tc = S / 2 + u * 1.0 + _u(k_c, (2,), -1.0, 1.0)
+    t = WALL_HALF
+    base = jnp.concatenate([tc - u * (depth / 2 + t), jnp.stack([t, half + 2 * t, phi, on])])
+    arm = lambda s: jnp.concatenate([tc + s * (half + t) * n, jnp.stack(  # noqa: E731
+        [depth / 2 + t, t, phi, on])])
+    walls = jnp.stack([base, arm(1.0), arm(-1.0)]).astype(jnp.float32)
+    inset = half - cfg.robot_radius - cfg.clearance
+    starts = (tc + u * (depth / 2 - _u(k_in, (K, 1), *POCKET_IN))
+              + n * _u(k_ia, (K, 1), -1.0, 1.0) * inset)
+    goals = (tc - u * (depth / 2 + 2 * t + _u(k_b, (K, 1), *POCKET_BEHIND))
+             + n * _u(k_ba, (K, 1), -2.0, 2.0))
+    return walls, jnp.concatenate([starts, goals], -1), on
+
+
+def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0,
+            deadend: float = 0.0):
     """Random shapes of one world: boxes, discs, carved gaps, blockers, and anchor pairs; with
-    `serpentine` > 0, that share of worlds has two serpentine walls instead of the level's."""
+    `serpentine` > 0, that share of worlds has two serpentine walls instead of the level's;
+    with `deadend` > 0, that share a pocket instead of them (and its pairs, returned last:
+    (DEADEND_PAIRS, 4) with NaN where the world has none; None when deadend is 0)."""
     S = cfg.arena_size
     ks = iter(jax.random.split(key, 32))
     nb, nd = spec.boxes[1], spec.discs[1]
@@ -200,8 +238,16 @@ def _layout(key, spec: LevelSpec, cfg: EnvConfig, serpentine: float = 0.0):
         keep = lambda rows: rows.at[:, -1].multiply(1.0 - on)  # noqa: E731
         walls, carve, blockers = keep(walls), keep(carve), keep(blockers)
         walls, carve = jnp.concatenate([walls, s_walls]), jnp.concatenate([carve, s_gaps])
+    tail = None
+    if deadend > 0:  # statically off otherwise
+        p_walls, tail, on = _pocket(jax.random.fold_in(key, 0xDEAD), cfg, deadend)
+        keep = lambda rows: rows.at[:, -1].multiply(1.0 - on)  # noqa: E731
+        walls, carve, blockers = keep(walls), keep(carve), keep(blockers)
+        walls = jnp.concatenate([walls, p_walls])
+        tail = jnp.where(on, tail, jnp.nan)
     solid = jnp.concatenate([boxes, walls, traps], 0)
-    return solid, discs, carve, blockers, anchors, _active(next(ks), cfg.n_dynamic, spec.dynamic)
+    dyn = _active(next(ks), cfg.n_dynamic, spec.dynamic)
+    return solid, discs, carve, blockers, anchors, dyn, tail
 
 
 def rasterise(cfg: EnvConfig, solid, discs, carve, blockers):
@@ -216,8 +262,9 @@ START_CANDIDATES, GOAL_CANDIDATES = 64, 512  # (ours) at least; 2P and 16P where
 RING = 1.0  # (ours) m: a goal candidate's weight falls by e per this much beyond the target
 
 
-def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
-    """Fields, reachable space and start/goal pairs (anchors first when they qualify).
+def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist, tail=None):
+    """Fields, reachable space and start/goal pairs (anchors first when they qualify; `tail`
+    pairs, where they qualify, in the last valid slots, which detour pairs never re-start).
 
     Pairs are drawn by distance (ours): each of 2P slots draws a target distance uniformly in
     [lo, min(hi, the farthest candidate pair of this world)], takes a random start among the
@@ -283,8 +330,19 @@ def finish_world(key, cfg: EnvConfig, occ, anchors, pair_dist):
     ok = (jnp.concatenate([anchor_ok, rand_ok]) & (dist >= lo) & (dist <= hi)
           & (dist > cfg.goal_radius))  # never a pair whose start reaches its goal
     order = jnp.argsort(~ok, stable=True)[:P]
+    pairs, n_ok = allp[order], jnp.minimum(ok.sum(), P).astype(jnp.int32)
+    if tail is not None:
+        t_dist = jnp.linalg.norm(tail[:, :2] - tail[:, 2:], axis=-1)
+        t_ok = (jnp.all(jnp.isfinite(tail), -1) & in_cand(jnp.nan_to_num(tail[:, :2]))
+                & in_cand(jnp.nan_to_num(tail[:, 2:])) & (t_dist >= lo) & (t_dist <= hi)
+                & (t_dist > cfg.goal_radius))
+        t_sorted = tail[jnp.argsort(~t_ok, stable=True)]
+        j = jnp.arange(tail.shape[0])
+        slot = n_ok - 1 - j  # the j-th qualifying tail pair into the j-th last valid slot
+        use = (j < t_ok.sum()) & (slot >= 0)
+        pairs = pairs.at[jnp.where(use, slot, P)].set(t_sorted, mode="drop")
     return dict(occ=occ.astype(jnp.uint8), field=grid.pack_field(occ, clear, c),
-                pairs=allp[order], n_pairs=jnp.minimum(ok.sum(), P).astype(jnp.int32),
+                pairs=pairs, n_pairs=n_ok,
                 spawn=jnp.where(ok_pt[:P, None], pts[:P], pts[:1]))
 
 
@@ -294,12 +352,13 @@ def _level_fn(level: int, cfg: EnvConfig):
     spec = LEVELS[level]
     dist = tuple(cfg.goal_distance) if cfg.goal_distance[1] > 0 else spec.pair_dist
     serp = cfg.serpentine_share if level + 1 in cfg.serpentine_levels else 0.0
+    dead = cfg.deadend_share if level + 1 in cfg.deadend_levels else 0.0
 
     def one(k):
         k1, k2 = jax.random.split(k)
-        solid, discs, carve, blockers, anchors, dyn = _layout(k1, spec, cfg, serp)
+        solid, discs, carve, blockers, anchors, dyn, tail = _layout(k1, spec, cfg, serp, dead)
         occ = rasterise(cfg, solid, discs, carve, blockers)
-        w = finish_world(k2, cfg, occ, anchors, dist)
+        w = finish_world(k2, cfg, occ, anchors, dist, tail)
         w["n_dynamic"] = dyn.sum().astype(jnp.int32)
         return w
 

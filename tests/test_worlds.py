@@ -1,5 +1,6 @@
 """World generation: free, clear, reachable starts and goals; fields consistent with the grid."""
 
+import math
 import os
 from collections import deque
 
@@ -7,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from envs import grid, worlds
+from envs import grid, numpy_ref, worlds
 from envs.config import EnvConfig
 from envs.worlds import LEVELS
 
@@ -363,9 +364,83 @@ def test_layouts_are_those_of_201ddbe():
         for sp in (0.0, 0.5):
             got = jax.vmap(lambda k: worlds._layout(k, spec, cfg, sp))(
                 jax.random.split(jax.random.PRNGKey(li), 4))
-            for j, a in enumerate(got):
+            assert got[6] is None  # no dead-end pairs at deadend_share 0
+            for j, a in enumerate(got[:6]):
                 want = ref[f"L{li + 1}_s{sp}_{j}"]
                 assert np.asarray(a).shape == want.shape
                 np.testing.assert_allclose(np.asarray(a), want, rtol=0, atol=1e-6)
                 seen += 1
     assert seen == len(ref.files) == 72
+
+
+def _free_ray(occ, c, a, angle, reach):
+    """Metres from `a` along `angle` before the first occupied cell, at most `reach`."""
+    step = np.array([math.cos(angle), math.sin(angle)])
+    for t in np.arange(0.0, reach, c / 2):
+        j, i = ((a + step * t) / c).astype(int)
+        if not (0 <= i < occ.shape[0] and 0 <= j < occ.shape[1]) or occ[i, j]:
+            return t
+    return reach
+
+
+def _retreats(w, cfg_d, last):
+    """Per world, the last `last` valid pairs' retreat from their closest approach to the goal
+    along the shortest path (scripts/goal_excess.py on NumPy's Dijkstra), and whether from the
+    start a free ray of the LiDAR's range points within 45 degrees of the goal."""
+    import goal_excess
+    from envs import path_field
+
+    cc = path_field.coarse_cell(cfg_d)
+    out = []
+    for i in range(w["occ"].shape[0]):
+        n = int(w["n_pairs"][i])
+        occ = np.asarray(w["occ"][i], bool)
+        free = numpy_ref.coarse_free(np.asarray(w["field"][i]), cfg_d.cell_size,
+                                     cfg_d.robot_radius, int(round(cc / cfg_d.cell_size)))
+        row = []
+        for p in np.asarray(w["pairs"][i, max(0, n - last):n], np.float64):
+            fld = numpy_ref.path_distance(free, p[2:], cc)
+            fld = np.where(np.isfinite(fld), fld, 1e6)
+            ex = goal_excess.excess(goal_excess.trace(fld, p[:2], cc, 1e6), p[:2], p[2:])
+            to_goal = math.atan2(p[3] - p[1], p[2] - p[0])
+            blind = max(_free_ray(occ, cfg_d.cell_size, p[:2], to_goal + da, cfg_d.max_range)
+                        for da in np.radians(np.arange(-45, 46, 5))) >= cfg_d.max_range
+            row.append((ex, blind))
+        out.append(row)
+    return out
+
+
+def test_deadend_worlds_against_numpy(cfg):
+    """env.deadend_share = 1 in level 6: the last DEADEND_PAIRS pairs of most worlds start in
+    a pocket whose way out leads away from the goal (the shortest path's retreat from its
+    closest approach, NumPy Dijkstra, at least POCKET_IN's lower end, where the level's own
+    pairs almost never retreat), and from such a start the LiDAR's 6 m shows no closed end
+    towards the goal (a free ray of its full range within 45 degrees of it) in most pairs:
+    the pocket is deeper than the scan reaches."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "scripts"))
+    from envs.worlds import DEADEND_PAIRS, POCKET_IN
+
+    cfg_d = cfg.replace(deadend_share=1.0, deadend_levels=(6,))
+    dead = _retreats(_serpentine_worlds(cfg_d, 5, 8, key=5), cfg_d, DEADEND_PAIRS)
+    plain = _retreats(_serpentine_worlds(cfg, 5, 8, key=5), cfg, DEADEND_PAIRS)
+    back = lambda rows: [sum(ex >= POCKET_IN[0] for ex, _ in r) for r in rows]  # noqa: E731
+    assert sum(b >= DEADEND_PAIRS // 2 for b in back(dead)) >= 6, back(dead)
+    assert sum(back(plain)) <= 8, back(plain)
+    pocket = [bl for r in dead for ex, bl in r if ex >= POCKET_IN[0]]
+    assert np.mean(pocket) >= 0.6, (np.mean(pocket), len(pocket))
+
+
+def test_deadend_share_leaves_other_worlds_and_levels_as_they_were(cfg):
+    """With env.deadend_share = 0.5 in level 6 each world is either the one the level draws
+    without it or has a pocket, and both kinds occur; level 5 is untouched at share 1."""
+    n = 8
+    plain = _serpentine_worlds(cfg, 5, n)
+    half = _serpentine_worlds(cfg.replace(deadend_share=0.5, deadend_levels=(6,)), 5, n)
+    same = [all(np.array_equal(np.asarray(plain[k][w]), np.asarray(half[k][w])) for k in plain)
+            for w in range(n)]
+    assert 0 < sum(same) < n, same
+    other = _serpentine_worlds(cfg.replace(deadend_share=1.0, deadend_levels=(6,)), 4, 2)
+    base = _serpentine_worlds(cfg, 4, 2)
+    assert all(np.array_equal(np.asarray(base[k]), np.asarray(other[k])) for k in base)
