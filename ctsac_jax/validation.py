@@ -58,15 +58,15 @@ def build_validation_bank(env_cfg: EnvConfig, n_worlds: int):
     """n_worlds worlds of levels 4-6 (the later levels get the extra ones), each holding only
     its longest start-goal pair. The levels' own distance ranges apply whatever
     env.goal_distance says (a training override, as the smoke config's easy goals), and
-    env.serpentine_share is not applied. Per level it generates max(share,
+    env.serpentine_share and env.deadend_share are not applied. Per level it generates max(share,
     env.worlds_per_level) candidates (the training bank's count: no extra compile of the
     generator) and keeps the share with the longest pairs."""
     from envs.worlds import compile_levels, generate_level, stack_bank
 
-    # Serpentine worlds are a training recipe, as detour pairs are (those are never drawn
-    # here): validation keeps the levels' own worlds, so runs with and without are compared
-    # on the same ones.
-    cfg = env_cfg.replace(goal_distance=(0.0, 0.0), serpentine_share=0.0)
+    # Serpentine and dead-end worlds are training recipes, as detour pairs are (those are
+    # never drawn here): validation keeps the levels' own worlds, so runs with and without
+    # are compared on the same ones.
+    cfg = env_cfg.replace(goal_distance=(0.0, 0.0), serpentine_share=0.0, deadend_share=0.0)
     L = len(VAL_LEVELS)
     share = [n_worlds // L + (i >= L - n_worlds % L) for i in range(L)]
     n = max(max(share), cfg.worlds_per_level)

@@ -40,8 +40,10 @@ def test_the_validation_bank_holds_long_goals_and_no_training_world(cfg):
     assert d.min() >= 12.0, d  # long goals (the test worlds': 14-23 m)
     hashes = V.occupancy_hashes(vb)
     assert len(hashes) == 6
-    # A training recipe (serpentine worlds in level 6) leaves the validation worlds as they are.
-    assert V.occupancy_hashes(V.build_validation_bank(cfg.replace(serpentine_share=1.0), 6)) == hashes
+    # Training recipes (serpentine or dead-end worlds in level 6) leave the validation worlds
+    # as they are.
+    for recipe in (dict(serpentine_share=1.0), dict(deadend_share=1.0)):
+        assert V.occupancy_hashes(V.build_validation_bank(cfg.replace(**recipe), 6)) == hashes
     for seed in range(4):
         c = C.Config(env=cfg).replace(train=C.TrainConfig(seed=seed))
         for refresh in range(3):
