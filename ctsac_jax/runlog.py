@@ -27,6 +27,8 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
                stage=int(st["stage"]), window_success_rate=float(st["success_rate"]),
                window_episodes=int(st["window"]), n_e=int(st["n_e"]),
                alpha_eq8=float(st["alpha_eq8"]), replay_rows=int(st["replay_rows"]))
+    if "finished" in st:  # a sweep's agent trains on after its last stage passed: when it did
+        rec["curriculum/finished"] = int(float(st["finished"]) > 0)
     if "tests" in st:  # the last window the curriculum tested (curriculum.estimate="bound")
         rec.update({"curriculum/tests": int(st["tests"]),
                     "curriculum/block_episodes": int(st["block_episodes"]),

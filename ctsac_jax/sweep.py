@@ -9,7 +9,8 @@ All agents share the world bank of the base seed, so agent i is the same agent t
 `python -m ctsac_jax.train` would train with its settings and that bank (tested).
 
 Writes SWEEP_DIR/agent_NN/{config.json, metrics.jsonl, curves.png, checkpoints/ (policy)},
-SWEEP_DIR/sweep.json (the agents, their stage times, final window success) and
+SWEEP_DIR/sweep.json (the agents, their stage times, final window success, when each passed its
+last stage: env steps and seconds from the start, null if it did not) and
 SWEEP_DIR/curves.png (every agent's curriculum stage and window success against wall-clock).
 The wall-clock in the logs runs from the command's start: compile time included.
 """
@@ -158,6 +159,9 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     books = [ChunkBook(tr.loss_keys, tr.N, stage_times[i], stage0[i], steps0[i], clock="wall_s")
              for i in range(len(cfgs))]
     files = [open(os.path.join(d, "metrics.jsonl"), "w") for d in dirs]
+    # An agent that passes its last stage trains on beside the others: when it passed is kept
+    # (the chunk that first reported it), as a run's stage times are.
+    finished_at = [None] * len(cfgs)
     status = "budget"
     # a signal read between chunks (ctsac_jax/stop_request.py)
     stop = StopRequest(quiet=quiet).__enter__()
@@ -189,10 +193,15 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
                 recs[i].append(rec)
                 files[i].write(json.dumps(rec) + "\n")
                 files[i].flush()
-            say(f"{wall:7.1f} s  {int(steps[0]):>12,} steps/agent  stages "
-                + " ".join(str(r[-1]["stage"]) for r in recs) + "  window SR "
-                + " ".join(f"{r[-1]['window_success_rate']:.2f}" for r in recs))
             finished = np.asarray(st["finished"]) > 0
+            for i in np.flatnonzero(finished):
+                if finished_at[i] is None:
+                    finished_at[i] = dict(env_steps=int(steps[i]), wall_s=round(wall, 1))
+            say(f"{wall:7.1f} s  {int(steps[0]):>12,} steps/agent  stages "
+                + " ".join(str(r[-1]["stage"]) + ("*" if f else "")
+                           for r, f in zip(recs, finished))
+                + "  window SR " + " ".join(f"{r[-1]['window_success_rate']:.2f}" for r in recs)
+                + ("  (* all stages passed)" if finished.any() else ""))
             if stop:
                 status = "interrupted"
                 break
@@ -223,6 +232,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
         plot_curves(d)
         out.append(dict(agent=os.path.basename(d), label=labels[i], stage_times=stage_times[i],
                         final_stage=recs[i][-1]["stage"], curriculum_finished=bool(finished[i]),
+                        curriculum_finished_at=finished_at[i],
                         window_success_rate=recs[i][-1]["window_success_rate"],
                         env_steps=int(steps[i]), updates=int(upd[i])))
     summary = dict(status=status, device=jax.devices()[0].device_kind,

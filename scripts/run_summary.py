@@ -3,7 +3,8 @@ success in blocks of chunks, the outcome rates over the last chunks of the final
 (--same-as) whether another run logged the same values, (--mean KEY) a logged value's mean by
 blocks of chunks, (--between LO HI) a level's success over the chunks that ended at env steps
 in (LO, HI], the same span for runs of different lengths, (--window STAGE) the curriculum
-window's success over that stage's chunks whose window was full, and its sound tests there.
+window's success over that stage's chunks whose window was full, and its sound tests there
+(the final stage: where it was passed, if it was).
 
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3] [--mean loss_bc]
@@ -119,6 +120,43 @@ def window_stats(recs, stage: int):
             int(best["env_steps"]), int(tests))
 
 
+def finish(recs, cfg: dict):
+    """Where the curriculum's last stage was passed: (env steps, time_s, how it is known) of the
+    first chunk that logged curriculum/finished, or, in logs without that key (before
+    2026-12-24), of the first chunk whose logged sound test passes, the test redone from the
+    logged window (ctsac_jax.curriculum.passes, the run's curriculum settings). A chunk logs
+    its last test only, so the second is the first pass the log shows, at or after the real
+    one. None: not passed (or not a final-stage run with sound tests)."""
+    flagged = [r for r in recs if r.get("curriculum/finished")]
+    if flagged:
+        return flagged[0]["env_steps"], flagged[0].get("time_s"), "logged"
+    if any("curriculum/finished" in r for r in recs):
+        return None
+    cur = cfg.get("curriculum", {})
+    last = cfg.get("env", {}).get("n_levels", 6)
+    if cur.get("estimate") != "bound":
+        return None
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from ctsac_jax.curriculum import passes
+
+    rows = [r for r in recs if r.get("stage") == last and r.get("curriculum/tests", 0) > 0
+            and r.get("curriculum/block_episodes", 0) > 0]
+    if not rows:
+        return None
+    n = np.array([r["curriculum/block_episodes"] for r in rows])
+    x = np.rint(np.array([r["curriculum/block_success"] for r in rows]) * n).astype(int)
+    k = np.array([r["curriculum/tests"] for r in rows])
+    ok = np.asarray(passes(x, n, cur["stop_rate"], k, SimpleNamespace(
+        false_pass=cur["false_pass"], window=cur["window"])))
+    if not ok.any():
+        return None
+    r = rows[int(np.argmax(ok))]
+    return r["env_steps"], r.get("time_s"), "the logged test redone"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run")
@@ -185,6 +223,12 @@ def main(argv=None):
               f"{w[0]} chunks with a full window, success median {w[1]:.3f}, 90th percentile "
               f"{w[2]:.3f}, highest {w[3]:.3f} (first at {w[4]:,} env steps); {w[5]} sound "
               f"tests in the stage"))
+        cfg_path = os.path.join(a.run, "config.json")
+        cfg = json.load(open(cfg_path)) if os.path.exists(cfg_path) else {}
+        if a.window == cfg.get("env", {}).get("n_levels", 6):
+            f = finish(recs, cfg)
+            print("last stage passed: " + ("no" if f is None else
+                  f"at {f[0]:,} env steps, {f[1]} s ({f[2]})"))
     stage, rates = last_rates(recs, a.last)
     print(f"last {a.last} chunks of stage {stage}: " + ", ".join(
         f"{k} {v:.2f}" for k, v in rates.items()))

@@ -94,3 +94,36 @@ def test_run_summary_window_reads_the_stages_full_windows_and_its_tests(tmp_path
             "percentile 0.930, highest 0.950 (first at 600 env steps); 2 sound tests in the "
             "stage\n") in out, out
     assert "stage 4's window: no chunk\n" in script("run_summary.py", str(tmp_path), "--window", "4")
+
+
+def test_run_summary_window_finds_where_the_last_stage_was_passed(tmp_path):
+    """The final stage's pass: the first chunk that logged curriculum/finished; in older logs
+    (no such key) the first chunk whose logged sound test passes, redone from its window at
+    the run's settings (k-th test at false_pass / (k (k + 1)))."""
+    import json
+
+    cfg = dict(env=dict(n_levels=6), curriculum=dict(estimate="bound", stop_rate=0.9,
+                                                     false_pass=0.01, window=200))
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    # 190 of 200 at the 1st test: P(X >= 190 | 0.9) is about 0.01 > 0.005, not passed;
+    # 199 of 200 at the 2nd passes; the 3rd passes again, later.
+    rows = [(5, 0, 0, 0), (6, 0, 0, 0), (6, 1, 200, 190), (6, 2, 200, 199), (6, 3, 200, 199)]
+
+    def write(flags=None):
+        recs = []
+        for i, (st, k, n, x) in enumerate(rows):
+            r = dict(env_steps=100 * (i + 1), time_s=float(i), stage=st, episodes=1, success=0.0,
+                     collision=0.0, timeout=0.0, window_success_rate=0.9, window_episodes=200,
+                     **{"curriculum/tests": k, "curriculum/block_episodes": n,
+                        "curriculum/block_success": x / max(n, 1)})
+            if flags is not None:
+                r["curriculum/finished"] = flags[i]
+            recs.append(r)
+        (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+        return script("run_summary.py", str(tmp_path), "--window", "6")
+
+    assert "last stage passed: at 400 env steps, 3.0 s (the logged test redone)\n" in write()
+    assert "last stage passed: at 500 env steps, 4.0 s (logged)\n" in write([0, 0, 0, 0, 1])
+    assert "last stage passed: no\n" in write([0, 0, 0, 0, 0])  # the flag, where logged, rules
+    rows[3] = (6, 2, 200, 190)
+    assert "last stage passed: at 500 env steps, 4.0 s (the logged test redone)\n" in write()

@@ -87,6 +87,10 @@ def test_sweep_command_writes_curves_and_policies(tmp_path):
         recs = [json.loads(x) for x in open(d / "metrics.jsonl")]
         assert recs[-1]["env_steps"] == a["env_steps"] >= 480
         assert a["stage_times"][0] == {"stage": 1, "env_steps": 0, "wall_s": 0.0}
+        # when the last stage was passed: null, as no agent passes it in 480 env steps, and
+        # each chunk's record says so (curriculum/finished)
+        assert a["curriculum_finished_at"] is None and not a["curriculum_finished"]
+        assert [r["curriculum/finished"] for r in recs] == [0] * len(recs)
         assert os.path.isfile(d / "curves.png")
     from ctsac_jax import policy_io
 
