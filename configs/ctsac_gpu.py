@@ -1,5 +1,6 @@
-"""CTSAC for one GPU, tuned for wall-clock (ours): what `python -m ctsac_jax.train` runs on an
-accelerator. The paper's method (Transformer actor over the T = 10 step history, periodic-review
+"""CTSAC for one GPU, tuned for wall-clock (ours): what `python -m ctsac_jax.train` ran on an
+accelerator until 2026-12-24 (now configs/gpu.py, which passed all six stages where this
+reached stage 2: docs/BENCHMARKS.md). The paper's method (Transformer actor over the T = 10 step history, periodic-review
 curriculum, SAC with V, V target and twin Q) at embedding 128, with the changes that the fast
 massively parallel off-policy learners share and that measured best here (docs/BENCHMARKS.md,
 "Learning at scale"); each departure from the paper is marked (ours):

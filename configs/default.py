@@ -1,4 +1,5 @@
-"""What `python -m ctsac_jax.train` runs with no arguments: sized to the backend."""
+"""What `python -m ctsac_jax.train` runs with no arguments: sized to the backend (configs/cpu.py
+on a CPU, configs/gpu.py on an accelerator)."""
 
 import jax
 
@@ -7,5 +8,5 @@ def get_config():
     if jax.default_backend() == "cpu":
         from cpu import get_config as cfg
     else:
-        from ctsac_gpu import get_config as cfg
+        from gpu import get_config as cfg
     return cfg()

@@ -271,7 +271,7 @@ def test_int_fields_in_e_notation(override):
 
 
 def test_configs_still_validate():
-    for name in ("ctsac", "ctsac_compact", "ctsac_gpu", "csac", "tsac", "c_tsac", "td3", "smoke",
+    for name in ("ctsac", "ctsac_compact", "ctsac_gpu", "gpu", "csac", "tsac", "c_tsac", "td3", "smoke",
                  "cpu", "default"):
         C.validate(C.load(name))
 

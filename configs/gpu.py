@@ -1,0 +1,37 @@
+"""The CPU default at eight times the robots and the batch (ours), what `python -m
+ctsac_jax.train` runs on an accelerator: configs/cpu.py with 128 robots (32 of them the
+demonstrator's), batches of 1,024 windows, one update a round (the CPU default's replay ratio,
+8), replay and learning start scaled with the robots, detour pairs in levels 4-6
+(env.detour_share 0.5) and 10 minutes.
+
+Measured on an H200 (docs/BENCHMARKS.md, "GPU on 2026-12-24, 12:59"; docs/LEVEL3.md section
+35), three seeds vmapped in one program, timed from the command's start with compile (88-100 s)
+included: all six stages passed under the sound decision by seeds 6, 4 and 3 at 136, 157 and
+324 s; seeds 1, 2 and 5 not within 6, 6 and 8.3 minutes (stage-6 windows at a median of
+0.94-0.955). Level 6 over env steps 921,600-3,990,400: 0.870-0.882 against 0.791-0.809 for
+the CPU default's 16 robots on the same card and seeds. configs/ctsac_gpu.py (1,024 robots,
+batch 4,096, the compact critics) reached stage 2 in 5 minutes there (2026-12-19); it stays
+by name."""
+
+import dataclasses
+
+from cpu import get_config as cpu
+
+import ours
+
+ROBOTS = 128
+
+
+def get_config():
+    c = cpu()
+    return c.replace(
+        name="ctsac_gpu_scaled",
+        env=dataclasses.replace(c.env, detour_share=0.5),
+        # the fused attention and the flat AdamW: the same numerics, faster on a GPU
+        # (tests/test_update_numerics.py), as the measured runs had them
+        agent=dataclasses.replace(c.agent, batch_size=8 * c.agent.batch_size, attention="fused",
+                                  optimizer="flat"),
+        train=dataclasses.replace(c.train, num_envs=ROBOTS, expert_robots=ours.expert_robots(ROBOTS),
+                                  replay_capacity=512_000, learning_starts=20_480,
+                                  max_minutes=10.0),
+    )

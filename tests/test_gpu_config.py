@@ -1,0 +1,38 @@
+"""configs/gpu.py, the accelerator's default, is the configuration docs/BENCHMARKS.md measured
+on the H200 of 2026-12-24 (the CPU default at 128 robots), and configs/default.py picks it on
+an accelerator and configs/cpu.py on a CPU."""
+
+import glob
+import json
+import os
+
+import jax
+
+from ctsac_jax import config as C
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEASURED = sorted(glob.glob(os.path.join(
+    ROOT, "docs/runs/gpu_h200_20261224_scale/*/agent_*/config.json")))
+
+
+def plain(cfg):
+    return json.loads(json.dumps(C.to_dict(cfg)))  # tuples as the JSON files hold them
+
+
+def test_gpu_config_is_the_measured_one():
+    assert len(MEASURED) == 6
+    for path in MEASURED:
+        gpu, run = plain(C.load("gpu")), json.load(open(path))
+        # the sweep's agents differ in their seed; the call set their time budget itself
+        for d in (gpu, run):
+            d["train"].pop("seed"), d["train"].pop("max_minutes"), d.pop("name")
+        assert gpu == run, path
+    c = C.load("gpu")
+    assert (c.name, c.train.num_envs, c.train.max_minutes) == ("ctsac_gpu_scaled", 128, 10.0)
+    C.validate(c)
+
+
+def test_default_is_sized_to_the_backend(monkeypatch):
+    assert C.load("default").name == "ctsac_cpu"
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert C.load("default").name == "ctsac_gpu_scaled"
