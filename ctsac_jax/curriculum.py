@@ -66,7 +66,7 @@ decided so that a policy at or below beta does not pass by chance, at any number
   needs 991/1024 = 0.968 (a policy at 0.975 passes it with probability 0.94).
 - Simulated at 1,024 robots with random episode lengths (tests/test_curriculum_decision.py):
   true success 0.75 does not advance in 10^6 episodes; 0.9 advances after at most 1,444
-  episodes (100 seeds; median 1,397) under the GPU default: its first window is the robots'
+  episodes (100 seeds; median 1,397) under configs/ctsac_gpu.py (the GPU default until 2026-12-24): its first window is the robots'
   first episodes, complete by when about 1,400 have ended. Under configs/ctsac.py's window of
   100 (100 seeds): median 1,398 episodes, 90 % within 1,840, 99 % within 20,415; 2 did not
   pass within 280,000 (the rising bar above).

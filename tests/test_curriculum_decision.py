@@ -8,7 +8,7 @@ probability and then lasts 5-20 iterations, or fails and lasts 1-12, so episodes
 order and the short ones are the failures (the bias the tickets guard against). About 93
 episodes end per iteration: 10^6 episodes take about 11,000 iterations.
 
-Measured with this simulator (100 seeds): at true success 0.9 the GPU default
+Measured with this simulator (100 seeds): at true success 0.9 the GPU config
 (configs/ctsac_gpu.py, windows of 1,024) advances after 1,351-1,444 episodes (median 1,397): its
 first window is the robots' first episodes, tested once they have all ended, by when about
 1,400 have; every seed passes that first test (test_above_beta_advances asserts <= 1,600).
@@ -301,7 +301,7 @@ def test_the_original_rule_passes_below_beta_by_chance():
 
 @pytest.mark.slow
 def test_above_beta_advances():
-    """True success 0.9: the GPU default advances after at most 1,600 episodes in every seed
+    """True success 0.9: ctsac_gpu advances after at most 1,600 episodes in every seed
     (measured over 100 seeds: 1,351-1,444, median 1,397)."""
     run = jax.jit(jax.vmap(simulator(GPU, 40), in_axes=(0, None, None)))
     out = jax.device_get(run(jax.random.split(jax.random.PRNGKey(7), 16), jnp.full(L, 0.9), 1))
@@ -323,7 +323,7 @@ def test_paper_window_advances_above_beta():
 @pytest.mark.slow
 @pytest.mark.parametrize("j, p_new", [(3, 0.6), (5, 0.6), (5, 0.75)])
 def test_a_newest_level_below_beta_holds_the_gpu_default(j, p_new):
-    """Levels 1..j-1 at 0.99, level j below beta: the GPU default does not advance in 10^6
+    """Levels 1..j-1 at 0.99, level j below beta: ctsac_gpu does not advance in 10^6
     episodes, though the window of all the stage's levels reads 0.739 (j = 3, level 3 at 0.6:
     the GPU run's stage 3), 0.813 or 0.881 (j = 5, level 5 at 0.6 or 0.75)."""
     p = newest_case(j, p_new)
@@ -336,7 +336,7 @@ def test_a_newest_level_below_beta_holds_the_gpu_default(j, p_new):
 
 @pytest.mark.slow
 def test_the_paper_rule_goes_by_the_mixed_rate():
-    """Without the newest-level rule (configs/ctsac.py's rule, here also at the GPU default's
+    """Without the newest-level rule (configs/ctsac.py's rule, here also at ctsac_gpu's
     window), a newest level below beta holds the stage only while the mixed rate is not well
     above beta: level 3 at 0.6 under levels 1-2 at 0.99 (mixed 0.739) holds it for 10^6
     episodes; level 5 at 0.75 under levels 1-4 at 0.99 (mixed 0.881, 6 standard deviations of
@@ -355,7 +355,7 @@ def test_the_trainer_logs_each_episode_with_its_level(tmp_path):
     """The trainer hands the curriculum the level of each episode that ended (the env's
     metrics, measured before its reset): the outcomes the curriculum holds, per level, are the
     chunks' level_episodes and level_success. Stage 2 of the review curriculum (levels 1 and
-    2 drawn 1:4), the GPU default's newest-level rule, episodes of at most 10 steps, no
+    2 drawn 1:4), ctsac_gpu's newest-level rule, episodes of at most 10 steps, no
     learning. The goal radius of 1.6 m lets some of them succeed; the worlds are the smoke
     config's own (the CLI tests' stored bank), since a bank built at another goal radius is six
     more world-generator programs to compile (docs/BENCHMARKS.md, the suite's time)."""
