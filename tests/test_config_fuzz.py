@@ -77,6 +77,7 @@ OUT_OF_RANGE = {
     "env.detour_share": ["-0.1", "1.5", "0.5"], "env.detour_ratio": ["0.9"],
     "env.detour_levels": ["", "0", "7", "3,9"],
     "env.serpentine_share": ["-0.1", "1.5"], "env.serpentine_levels": ["", "0", "7", "6,9"],
+    "env.deadend_share": ["-0.1", "1.5"], "env.deadend_levels": ["", "0", "7", "6,9"],
     "env.progress_memory_steps": ["0", "-3"],
     "env.visit_stride": ["0"], "env.visit_slots": ["0", "-2"], "env.visit_sectors": ["0"],
     "env.visit_near": ["-0.5", "5", "9"], "env.visit_radius": ["0", "-1"],
