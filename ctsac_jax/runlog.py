@@ -52,6 +52,13 @@ def chunk_record(st: dict, env_steps: int, updates: int, elapsed: float, loss_ke
     return rec
 
 
+def first_finished(recs):
+    """The first chunk record that reports the curriculum's last stage passed
+    (`curriculum/finished`, see chunk_record), or None: where a sweep's agent, which trains on
+    after it, passed (sweep.json, scripts/run_summary.py)."""
+    return next((r for r in recs if r.get("curriculum/finished")), None)
+
+
 class NonFinite(RuntimeError):
     """A chunk's statistics hold a non-finite value: `what` went non-finite first, at env step
     `at` (the chunk's last where the statistics do not tell)."""

@@ -124,6 +124,11 @@ def _plot(sweep_dir, labels, recs, out):
     return out
 
 
+def at_finish(rec):
+    """Where a chunk record lies (env steps, wall seconds), None for none."""
+    return None if rec is None else dict(env_steps=rec["env_steps"], wall_s=round(rec["wall_s"], 1))
+
+
 def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = False,
         t_start: float | None = None):
     """Trains all agents until train.total_env_steps, the time budget or every agent finished
@@ -132,7 +137,7 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     import numpy as np
 
     from ctsac_jax.checkpoint import Checkpointer
-    from ctsac_jax.runlog import ChunkBook, NonFinite, plot_curves
+    from ctsac_jax.runlog import ChunkBook, NonFinite, first_finished, plot_curves
 
     t_start = time.time() if t_start is None else t_start
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
@@ -159,9 +164,6 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
     books = [ChunkBook(tr.loss_keys, tr.N, stage_times[i], stage0[i], steps0[i], clock="wall_s")
              for i in range(len(cfgs))]
     files = [open(os.path.join(d, "metrics.jsonl"), "w") for d in dirs]
-    # An agent that passes its last stage trains on beside the others: when it passed is kept
-    # (the chunk that first reported it), as a run's stage times are.
-    finished_at = [None] * len(cfgs)
     status = "budget"
     # a signal read between chunks (ctsac_jax/stop_request.py)
     stop = StopRequest(quiet=quiet).__enter__()
@@ -194,9 +196,6 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
                 files[i].write(json.dumps(rec) + "\n")
                 files[i].flush()
             finished = np.asarray(st["finished"]) > 0
-            for i in np.flatnonzero(finished):
-                if finished_at[i] is None:
-                    finished_at[i] = dict(env_steps=int(steps[i]), wall_s=round(wall, 1))
             say(f"{wall:7.1f} s  {int(steps[0]):>12,} steps/agent  stages "
                 + " ".join(str(r[-1]["stage"]) + ("*" if f else "")
                            for r, f in zip(recs, finished))
@@ -232,7 +231,8 @@ def run(base: Config, cfgs, sweep_dir: str, minutes: float = 0.0, quiet: bool = 
         plot_curves(d)
         out.append(dict(agent=os.path.basename(d), label=labels[i], stage_times=stage_times[i],
                         final_stage=recs[i][-1]["stage"], curriculum_finished=bool(finished[i]),
-                        curriculum_finished_at=finished_at[i],
+                        # an agent that passed its last stage trained on beside the others
+                        curriculum_finished_at=at_finish(first_finished(recs[i])),
                         window_success_rate=recs[i][-1]["window_success_rate"],
                         env_steps=int(steps[i]), updates=int(upd[i])))
     summary = dict(status=status, device=jax.devices()[0].device_kind,

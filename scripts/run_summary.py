@@ -22,7 +22,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ctsac_jax.runlog import read_metrics  # noqa: E402
+from ctsac_jax.runlog import first_finished, read_metrics  # noqa: E402
 
 # Fields that measure the machine, not the run: two runs of the same computation differ there.
 CLOCK = ("time_s", "wall_s")
@@ -120,6 +120,11 @@ def window_stats(recs, stage: int):
             int(best["env_steps"]), int(tests))
 
 
+def n_levels(cfg: dict) -> int:
+    """The run's last stage (config.json's env.n_levels; 6, the default, where not stored)."""
+    return cfg.get("env", {}).get("n_levels", 6)
+
+
 def finish(recs, cfg: dict):
     """Where the curriculum's last stage was passed: (env steps, time_s, how it is known) of the
     first chunk that logged curriculum/finished, or, in logs without that key (before
@@ -127,13 +132,13 @@ def finish(recs, cfg: dict):
     logged window (ctsac_jax.curriculum.passes, the run's curriculum settings). A chunk logs
     its last test only, so the second is the first pass the log shows, at or after the real
     one. None: not passed (or not a final-stage run with sound tests)."""
-    flagged = [r for r in recs if r.get("curriculum/finished")]
-    if flagged:
-        return flagged[0]["env_steps"], flagged[0].get("time_s"), "logged"
+    first = first_finished(recs)
+    if first is not None:
+        return first["env_steps"], first.get("time_s"), "logged"
     if any("curriculum/finished" in r for r in recs):
         return None
     cur = cfg.get("curriculum", {})
-    last = cfg.get("env", {}).get("n_levels", 6)
+    last = n_levels(cfg)
     if cur.get("estimate") != "bound":
         return None
     from types import SimpleNamespace
@@ -225,7 +230,7 @@ def main(argv=None):
               f"tests in the stage"))
         cfg_path = os.path.join(a.run, "config.json")
         cfg = json.load(open(cfg_path)) if os.path.exists(cfg_path) else {}
-        if a.window == cfg.get("env", {}).get("n_levels", 6):
+        if a.window == n_levels(cfg):
             f = finish(recs, cfg)
             print("last stage passed: " + ("no" if f is None else
                   f"at {f[0]:,} env steps, {f[1]} s ({f[2]})"))

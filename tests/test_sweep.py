@@ -99,3 +99,18 @@ def test_sweep_command_writes_curves_and_policies(tmp_path):
     r = subprocess.run([sys.executable, "-m", "ctsac_jax.sweep", "--config", "smoke",
                         "agent.heads=3,4"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and r.stderr.strip().startswith("error: agent.heads: only")
+
+
+def test_where_an_agent_finished_is_its_first_chunk_that_says_so():
+    """sweep.json's curriculum_finished_at: the first chunk whose record has
+    curriculum/finished set (the agent trains on after it, the flag stays), else null."""
+    from ctsac_jax.runlog import first_finished
+    from ctsac_jax.sweep import at_finish
+
+    recs = [dict(env_steps=100 * i, wall_s=10.04 * i, **{"curriculum/finished": f})
+            for i, f in enumerate([0, 0, 1, 1, 1], start=1)]
+    assert at_finish(first_finished(recs)) == dict(env_steps=300, wall_s=30.1)
+    for r in recs:
+        r["curriculum/finished"] = 0
+    assert at_finish(first_finished(recs)) is None
+    assert at_finish(first_finished([])) is None
