@@ -1,8 +1,18 @@
-"""The CPU default at eight times the robots and the batch (ours), what `python -m
-ctsac_jax.train` runs on an accelerator: configs/cpu.py with 128 robots (32 of them the
-demonstrator's), batches of 1,024 windows, one update a round (the CPU default's replay ratio,
+"""The CPU default at 32 times the robots and the batch (ours), what `python -m
+ctsac_jax.train` runs on an accelerator: configs/cpu.py with 512 robots (128 of them the
+demonstrator's), batches of 4,096 windows, one update a round (the CPU default's replay ratio,
 8), replay and learning start scaled with the robots, detour pairs in levels 4-6
 (env.detour_share 0.5) and 10 minutes.
+
+At 512 robots (docs/BENCHMARKS.md, "GPU on 2026-12-24, 15:59"; docs/LEVEL3.md section 36), on
+the same H200, code and seeds 1-3 as the 128 robots below, in 6 minutes: level 6 0.02-0.04
+higher over the same wall clock (0.933-0.936 over seconds 200-360 against 0.911-0.914), all six
+stages passed by seeds 3 and 2 at 282 and 306 s (at 128: seed 3 at 324 s), the last policies
+0.96, 0.63 and 0.80 on the test worlds over 100 runs (at 128: 0.95, 0.64, 0.75). Per env step
+it trains level 6 lower (0.805-0.813 over env steps 921,600-3,990,400): it takes about 2.8
+times the env steps a second with 0.7 times the updates.
+
+At 128 robots (configs/gpu.py until 2026-12-24 16:40 UTC):
 
 Measured on an H200 (docs/BENCHMARKS.md, "GPU on 2026-12-24, 12:59"; docs/LEVEL3.md section
 35), three seeds vmapped in one program, timed from the command's start with compile (88-100 s)
@@ -19,7 +29,7 @@ from cpu import get_config as cpu
 
 import ours
 
-ROBOTS = 128
+ROBOTS = 512
 
 
 def get_config():
@@ -29,9 +39,9 @@ def get_config():
         env=dataclasses.replace(c.env, detour_share=0.5),
         # the fused attention and the flat AdamW: the same numerics, faster on a GPU
         # (tests/test_update_numerics.py), as the measured runs had them
-        agent=dataclasses.replace(c.agent, batch_size=8 * c.agent.batch_size, attention="fused",
+        agent=dataclasses.replace(c.agent, batch_size=32 * c.agent.batch_size, attention="fused",
                                   optimizer="flat"),
         train=dataclasses.replace(c.train, num_envs=ROBOTS, expert_robots=ours.expert_robots(ROBOTS),
-                                  replay_capacity=512_000, learning_starts=20_480,
+                                  replay_capacity=2_048_000, learning_starts=81_920,
                                   max_minutes=10.0),
     )

@@ -1,5 +1,5 @@
 """configs/gpu.py, the accelerator's default, is the configuration docs/BENCHMARKS.md measured
-on the H200 of 2026-12-24 (the CPU default at 128 robots), and configs/default.py picks it on
+on the H200 of 2026-12-24, 15:59 UTC (the CPU default at 512 robots), and configs/default.py picks it on
 an accelerator and configs/cpu.py on a CPU."""
 
 import glob
@@ -12,7 +12,7 @@ from ctsac_jax import config as C
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEASURED = sorted(glob.glob(os.path.join(
-    ROOT, "docs/runs/gpu_h200_20261224_scale/*/agent_*/config.json")))
+    ROOT, "docs/runs/gpu_h200_20261224_s512/agent_*/config.json")))
 
 
 def plain(cfg):
@@ -20,7 +20,7 @@ def plain(cfg):
 
 
 def test_gpu_config_is_the_measured_one():
-    assert len(MEASURED) == 6
+    assert len(MEASURED) == 3
     for path in MEASURED:
         gpu, run = plain(C.load("gpu")), json.load(open(path))
         # the sweep's agents differ in their seed; the call set their time budget itself
@@ -28,7 +28,7 @@ def test_gpu_config_is_the_measured_one():
             d["train"].pop("seed"), d["train"].pop("max_minutes"), d.pop("name")
         assert gpu == run, path
     c = C.load("gpu")
-    assert (c.name, c.train.num_envs, c.train.max_minutes) == ("ctsac_gpu_scaled", 128, 10.0)
+    assert (c.name, c.train.num_envs, c.train.max_minutes) == ("ctsac_gpu_scaled", 512, 10.0)
     C.validate(c)
 
 
