@@ -43,5 +43,11 @@ def get_config():
                                   optimizer="flat"),
         train=dataclasses.replace(c.train, num_envs=ROBOTS, expert_robots=ours.expert_robots(ROBOTS),
                                   replay_capacity=2_048_000, learning_starts=81_920,
-                                  max_minutes=10.0),
+                                  max_minutes=10.0,
+                                  # the whole state, replay included, is written at once: on
+                                  # the H100 of 2026-12-24 (128 robots, replay 512k) a chunk
+                                  # took 0.17 s and one that checkpointed 1.09 s, a third of
+                                  # the training loop at every 10 chunks; the buffer here is
+                                  # four times that (docs/runs/gpu_h100_20261224_train)
+                                  checkpoint_every=100),
     )

@@ -23,12 +23,16 @@ def test_gpu_config_is_the_measured_one():
     assert len(MEASURED) == 3
     for path in MEASURED:
         gpu, run = plain(C.load("gpu")), json.load(open(path))
-        # the sweep's agents differ in their seed; the call set their time budget itself
+        # the sweep's agents differ in their seed; the call set their time budget itself; a
+        # sweep writes its policies once, at the end (when train.run checkpoints does not
+        # change what it learns)
         for d in (gpu, run):
             d["train"].pop("seed"), d["train"].pop("max_minutes"), d.pop("name")
+            d["train"].pop("checkpoint_every")
         assert gpu == run, path
     c = C.load("gpu")
     assert (c.name, c.train.num_envs, c.train.max_minutes) == ("ctsac_gpu_scaled", 512, 10.0)
+    assert c.train.checkpoint_every == 100
     C.validate(c)
 
 
