@@ -6,7 +6,7 @@
 # Usage (repo root): bash scripts/gpu_val.sh OUTDIR MINUTES SEEDS [train overrides]
 #   e.g. bash scripts/gpu_val.sh $OUT/val 5.5 "1 2 3" --config gpu train.val_every=100
 # Files back: log.txt, train_SEED.log, eval_test.json, eval_maps.json, runs.tgz (the run
-# folders: config.json, metrics.jsonl, best/, the last checkpoint). Settings: RUNS, MAP_RUNS,
+# folders: config.json, metrics.jsonl, best/, the checkpoints' policies). Settings: RUNS, MAP_RUNS,
 # EVAL_S, MEM (each process's share of the card's memory, default 0.3).
 set -u
 OUT=${1:?usage: bash scripts/gpu_val.sh OUTDIR MINUTES SEEDS [overrides]}; MIN=$2; SEEDS=$3; shift 3
@@ -39,5 +39,7 @@ timeout ${EVAL_S:-150} python -m ctsac_jax.evaluate $POL --maps maps/heldout --r
   --out /tmp/eval_maps 2>&1 | grep "all maps" | tee -a "$LOG"
 cp /tmp/eval_maps/results.json "$OUT/eval_maps.json" 2>/dev/null
 for r in $RUNS_; do rm -rf "$r"/tb; done
-tar czf "$OUT/runs.tgz" -C /tmp valruns 2>/dev/null
+# the policies, not the training states (the replay alone is 0.67 GB a run at 512 robots;
+# at most 16 MiB a file comes back)
+tar czf "$OUT/runs.tgz" --exclude='*/checkpoints/*/state' -C /tmp valruns 2>/dev/null
 step "done"; ls -la "$OUT" | tee -a "$LOG"
