@@ -1,6 +1,6 @@
 """configs/gpu.py, the accelerator's default, is the configuration docs/BENCHMARKS.md measured
-on the H200 of 2026-12-24, 15:59 UTC (the CPU default at 512 robots), and configs/default.py picks it on
-an accelerator and configs/cpu.py on a CPU."""
+on the H200 of 2026-12-24, 15:59 UTC (the CPU default at 512 robots), and configs/default.py
+picks it on an accelerator and configs/cpu.py on a CPU."""
 
 import glob
 import json
@@ -24,8 +24,8 @@ def test_gpu_config_is_the_measured_one():
     for path in MEASURED:
         gpu, run = plain(C.load("gpu")), json.load(open(path))
         # the sweep's agents differ in their seed; the call set their time budget itself; a
-        # sweep writes its policies once, at the end (when train.run checkpoints does not
-        # change what it learns)
+        # sweep writes its policies once, at the end, so checkpoint_every never reached them
+        # (and how often train.run checkpoints does not change what it learns)
         for d in (gpu, run):
             d["train"].pop("seed"), d["train"].pop("max_minutes"), d.pop("name")
             d["train"].pop("checkpoint_every")
