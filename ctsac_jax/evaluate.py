@@ -4,7 +4,7 @@ at most 1000 steps a run, all runs of a world in one vmapped, jitted rollout.
 
     python -m ctsac_jax.evaluate RUN_DIR [RUN_DIR ...] [--planner rrt_star_dwa far]
         [--runs 100] [--max-steps 1000] [--map MAP.yaml --start X Y YAW --goal X Y] [--out DIR]
-        [--maps DIR_OR_SUITE]
+        [--maps DIR_OR_SUITE] [--sample]
         [--sim mjx [--friction 0.3,1.0] [--motor-limit 0.02,1.5]]
 
 Metrics per world and overall: success rate (SR), collision and time-out rates (Wilson 95% CIs),
@@ -18,6 +18,10 @@ trajectories.png (each world with every method's runs drawn over it).
 goal (the held-out suite: `--maps maps/heldout`, written by envs/heldout_maps.py); results.md
 then has a row per map and method, and SR, collision and time-out rates per family and as the
 mean over all maps.
+
+--sample: the policies act with sampled actions (as training does, what the curriculum counts)
+instead of their mean action (what an exported policy does); the runs' starts, goals, sensor
+draws and discs are the same as without it.
 
 --sim mjx adds a sim-to-sim check (ctsac_jax/sim2sim.py): each policy also runs in MuJoCo MJX
 physics (envs/mjx_env.py) at every floor friction x wheel motor torque limit (N m), from the same
@@ -324,6 +328,9 @@ def main(argv=None):
                          "a folder of map YAMLs with start/goal keys (maps/heldout), a folder "
                          "with suite.json, or a suite JSON file (envs.maps.read_suite)")
     ap.add_argument("--out", default=None, help="output folder (default: eval-<time>)")
+    ap.add_argument("--sample", action="store_true",
+                    help="the policies act with sampled actions, as in training, instead of "
+                         "their mean action (each method's name says so)")
     ap.add_argument("--sim", default="kinematic", choices=("kinematic", "mjx"),
                     help="mjx: also run each policy in MuJoCo MJX physics (sim-to-sim check)")
     ap.add_argument("--friction", default=None,
@@ -348,6 +355,8 @@ def main(argv=None):
                  "--start and --goal")
     if a.maps is not None and a.sim == "mjx":
         ap.error("--sim mjx is not available with --maps")
+    if a.sample and (a.sim == "mjx" or not a.runs_dirs):
+        ap.error("--sample samples trained policies' actions: give a RUN_DIR, without --sim mjx")
     physics = None
     if a.sim == "mjx":
         from ctsac_jax import sim2sim
@@ -366,7 +375,8 @@ def main(argv=None):
     elif a.friction is not None or a.motor_limit is not None:
         ap.error("--friction and --motor-limit need --sim mjx")
     try:
-        methods = [PolicyMethod(p) for p in a.runs_dirs] + [PlannerMethod(p) for p in a.planner]
+        methods = ([PolicyMethod(p, deterministic=not a.sample) for p in a.runs_dirs]
+                   + [PlannerMethod(p) for p in a.planner])
         cfg = methods[0].cfg.env if a.runs_dirs else EnvConfig()
         for m in methods[1:]:
             if hasattr(m, "cfg") and m.cfg.env.obs_size != cfg.obs_size:

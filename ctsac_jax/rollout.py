@@ -136,20 +136,26 @@ def pool(outs):
 
 
 class PolicyMethod:
-    def __init__(self, path: str):
+    """A trained policy as an evaluation method. deterministic=False: it acts with sampled
+    actions (as training acts) instead of its mean action, and its name says so."""
+
+    def __init__(self, path: str, deterministic: bool = True):
         from ctsac_jax import policy_io
 
         self.cfg, self.agent, self.params, self.step = policy_io.load(path)
         self.name = self.cfg.name
         self.path = path
+        self.deterministic = deterministic
         if os.path.isfile(os.path.join(path, "best.json")):  # RUN/best beside RUN in a table
             self.name += " (best on validation)"
         elif os.path.isfile(os.path.join(path, "live.json")):  # RUN/live (agent.actor_avg)
             self.name += " (last, live actor)"
+        if not deterministic:
+            self.name += " (sampled actions)"
 
     def run(self, env, bank, world, keys, max_steps):
         return rollout_policy(env, bank, world, self.agent, self.params, keys, max_steps,
-                              self.cfg.agent.history)
+                              self.cfg.agent.history, self.deterministic)
 
 
 class PlannerMethod:

@@ -81,6 +81,28 @@ def test_runs_share_start_and_goal_but_differ_in_seed(run_dir):
     assert len({t[-1].round(3).tobytes() for t in trajs}) > 1, "noise and dynamics differ"
 
 
+def test_sampled_actions_start_alike_and_drive_otherwise(run_dir, tmp_path):
+    from envs.test_worlds import build_test_bank
+    from envs.nav_env import NavEnv
+
+    mean, sampled = R.PolicyMethod(run_dir), R.PolicyMethod(run_dir, deterministic=False)
+    assert sampled.name == mean.name + " (sampled actions)"
+    bank = build_test_bank(mean.cfg.env)
+    env = NavEnv(mean.cfg.env, bank, episode_steps=30)
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    (_, tm), (_, ts) = (m.run(env, bank, 0, keys, 30) for m in (mean, sampled))
+    np.testing.assert_allclose([t[0] for t in tm], [t[0] for t in ts])
+    assert all(not np.allclose(a[1:5], b[1:5]) for a, b in zip(tm, ts)), "sampling changes the path"
+    _, tm2 = mean.run(env, bank, 0, keys, 30)
+    np.testing.assert_array_equal(np.concatenate(tm), np.concatenate(tm2))
+    out = str(tmp_path / "ev")
+    assert E.main([run_dir, "--sample", "--runs", "2", "--max-steps", "20", "--out", out]) == 0
+    assert set(json.load(open(os.path.join(out, "results.json")))["methods"]) == {
+        "smoke (sampled actions)"}
+    with pytest.raises(SystemExit):
+        E.main(["--planner", "far", "--sample"])
+
+
 def test_evaluate_on_a_user_map(run_dir, tmp_path):
     from PIL import Image
 
