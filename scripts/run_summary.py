@@ -2,13 +2,15 @@
 success in blocks of chunks, the outcome rates over the last chunks of the final stage, and
 (--same-as) whether another run logged the same values, (--mean KEY) a logged value's mean by
 blocks of chunks, (--between LO HI) a level's success over the chunks that ended at env steps
-in (LO, HI], the same span for runs of different lengths, (--window STAGE) the curriculum
+in (LO, HI], the same span for runs of different lengths, (--seconds LO HI) the same over the
+chunks that ended in (LO, HI] seconds of the training loop, (--window STAGE) the curriculum
 window's success over that stage's chunks whose window was full, and its sound tests there
 (the final stage: where it was passed, if it was).
 
     python scripts/run_summary.py RUN_DIR [--block 40] [--last 100] [--same-as OTHER_RUN_DIR]
                                   [--steps 100000 --level 3] [--mean loss_bc]
-                                  [--between 198400 273600 --level 6] [--window 6]
+                                  [--between 198400 273600 --level 6] [--seconds 250 367]
+                                  [--window 6]
 
 RUN_DIR holds metrics.jsonl or metrics.jsonl.gz (and summary.json, whose stage times are printed
 if present)."""
@@ -69,11 +71,12 @@ def step_blocks(recs, level: int, steps: int):
     return out
 
 
-def between(recs, level: int, lo: int, hi: int):
-    """(success rate, episodes) of `level` over the chunks whose env_steps lie in (lo, hi],
-    episode-weighted; (None, 0) where none ended an episode of it."""
+def between(recs, level: int, lo, hi, clock: str = "env_steps"):
+    """(success rate, episodes) of `level` over the chunks whose `clock` (env_steps, or time_s:
+    seconds of the training loop) lies in (lo, hi], episode-weighted; (None, 0) where none
+    ended an episode of it."""
     key_n, key_s = f"level{level}/episodes", f"level{level}/success"
-    b = [r for r in recs if lo < r["env_steps"] <= hi and r.get(key_n)]
+    b = [r for r in recs if lo < r[clock] <= hi and r.get(key_n)]
     n = sum(r[key_n] for r in b)
     return (sum(r[key_s] * r[key_n] for r in b) / n if n else None), n
 
@@ -174,6 +177,9 @@ def main(argv=None):
                     help="the level of --steps' blocks and of --between")
     ap.add_argument("--between", type=int, nargs=2, default=None, metavar=("LO", "HI"),
                     help="also: --level's success over the chunks ending at env steps in (LO, HI]")
+    ap.add_argument("--seconds", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="also: --level's success over the chunks ending in (LO, HI] seconds of "
+                         "the training loop (runs of different speeds at equal wall clock)")
     ap.add_argument("--mean", action="append", default=[], metavar="KEY",
                     help="also: KEY's mean by --block chunks (e.g. loss_bc; repeatable)")
     ap.add_argument("--window", type=int, default=0, metavar="STAGE",
@@ -221,6 +227,16 @@ def main(argv=None):
                      f"before --between's {hi:,}")
         sr, n = between(recs, a.level, lo, hi)
         print(f"level {a.level} between {lo:,} and {hi:,} env steps: " + (
+            f"success {sr:.3f} ({n})" if n else "no episode"))
+    if a.seconds:
+        lo, hi = a.seconds
+        if not 0 <= lo < hi:
+            sys.exit("error: --seconds takes LO < HI, both >= 0")
+        if recs[-1]["time_s"] < hi:
+            sys.exit(f"error: {a.run}: the training loop ended at {recs[-1]['time_s']:.1f} s, "
+                     f"before --seconds' {hi:g}")
+        sr, n = between(recs, a.level, lo, hi, clock="time_s")
+        print(f"level {a.level} between {lo:g} and {hi:g} s of the training loop: " + (
             f"success {sr:.3f} ({n})" if n else "no episode"))
     if a.window:
         w = window_stats(recs, a.window)

@@ -62,7 +62,8 @@ def test_run_summary_means_a_logged_value_by_blocks_of_chunks(tmp_path):
 
 def test_run_summary_between_counts_the_chunks_in_the_span_only(tmp_path):
     """--between LO HI --level L: L's episode-weighted success over the chunks whose env_steps
-    lie in (LO, HI]; a span the run did not reach is one error line."""
+    lie in (LO, HI]; --seconds LO HI the same over the training loop's seconds (time_s); a span
+    the run did not reach is one error line."""
     import json
 
     recs = [dict(env_steps=100 * i, time_s=float(i), stage=1, episodes=2, success=0.0,
@@ -75,6 +76,12 @@ def test_run_summary_between_counts_the_chunks_in_the_span_only(tmp_path):
                         str(tmp_path), "--between", "100", "500", "--level", "6"],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "before --between's 500" in r.stderr, r.stderr
+    out = script("run_summary.py", str(tmp_path), "--seconds", "1", "3", "--level", "6")
+    assert "level 6 between 1 and 3 s of the training loop: success 0.200 (5)\n" in out, out
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
+                        str(tmp_path), "--seconds", "1", "4.5", "--level", "6"],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "before --seconds' 4.5" in r.stderr, r.stderr
 
 
 def test_run_summary_window_reads_the_stages_full_windows_and_its_tests(tmp_path):
