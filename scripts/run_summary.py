@@ -218,25 +218,23 @@ def main(argv=None):
         for at, sr, n, col, to in step_blocks(recs, a.level, a.steps):
             print(f"  from {at:>9,}: success {sr:.2f} ({n})  collision {col:.2f}  "
                   f"time-out {to:.2f}")
-    if a.between:
-        lo, hi = a.between
+    # --between and --seconds: one level's success over a span of env steps or of seconds
+    for span, opt, owner, clock, ended, num in (
+            (a.between, "--between", "--between's", "env_steps", "the run ended at {:,} env steps",
+             "{:,}"),
+            (a.seconds, "--seconds", "--seconds'", "time_s", "the training loop ended at {:.1f} s",
+             "{:g}")):
+        if not span:
+            continue
+        lo, hi = span
         if not 0 <= lo < hi:
-            sys.exit("error: --between takes LO < HI, both >= 0")
-        if recs[-1]["env_steps"] < hi:
-            sys.exit(f"error: {a.run}: the run ended at {recs[-1]['env_steps']:,} env steps, "
-                     f"before --between's {hi:,}")
-        sr, n = between(recs, a.level, lo, hi)
-        print(f"level {a.level} between {lo:,} and {hi:,} env steps: " + (
-            f"success {sr:.3f} ({n})" if n else "no episode"))
-    if a.seconds:
-        lo, hi = a.seconds
-        if not 0 <= lo < hi:
-            sys.exit("error: --seconds takes LO < HI, both >= 0")
-        if recs[-1]["time_s"] < hi:
-            sys.exit(f"error: {a.run}: the training loop ended at {recs[-1]['time_s']:.1f} s, "
-                     f"before --seconds' {hi:g}")
-        sr, n = between(recs, a.level, lo, hi, clock="time_s")
-        print(f"level {a.level} between {lo:g} and {hi:g} s of the training loop: " + (
+            sys.exit(f"error: {opt} takes LO < HI, both >= 0")
+        if recs[-1][clock] < hi:
+            sys.exit(f"error: {a.run}: {ended.format(recs[-1][clock])}, before {owner} "
+                     f"{num.format(hi)}")
+        sr, n = between(recs, a.level, lo, hi, clock)
+        unit = "env steps" if clock == "env_steps" else "s of the training loop"
+        print(f"level {a.level} between {num.format(lo)} and {num.format(hi)} {unit}: " + (
             f"success {sr:.3f} ({n})" if n else "no episode"))
     if a.window:
         w = window_stats(recs, a.window)

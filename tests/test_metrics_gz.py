@@ -70,18 +70,15 @@ def test_run_summary_between_counts_the_chunks_in_the_span_only(tmp_path):
                  collision=0.0, timeout=0.0, **{"level6/episodes": i, "level6/success": s})
             for i, s in ((1, 1.0), (2, 0.5), (3, 0.0), (4, 1.0))]
     (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
-    out = script("run_summary.py", str(tmp_path), "--between", "100", "300", "--level", "6")
-    assert "level 6 between 100 and 300 env steps: success 0.200 (5)\n" in out, out
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
-                        str(tmp_path), "--between", "100", "500", "--level", "6"],
-                       capture_output=True, text=True)
-    assert r.returncode == 1 and "before --between's 500" in r.stderr, r.stderr
-    out = script("run_summary.py", str(tmp_path), "--seconds", "1", "3", "--level", "6")
-    assert "level 6 between 1 and 3 s of the training loop: success 0.200 (5)\n" in out, out
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
-                        str(tmp_path), "--seconds", "1", "4.5", "--level", "6"],
-                       capture_output=True, text=True)
-    assert r.returncode == 1 and "before --seconds' 4.5" in r.stderr, r.stderr
+    for span, want in ((["--between", "100", "300"], "100 and 300 env steps"),
+                       (["--seconds", "1", "3"], "1 and 3 s of the training loop")):
+        out = script("run_summary.py", str(tmp_path), *span, "--level", "6")
+        assert f"level 6 between {want}: success 0.200 (5)\n" in out, out
+    for span, want in ((["--between", "100", "500"], "before --between's 500"),
+                       (["--seconds", "1", "4.5"], "before --seconds' 4.5")):
+        r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "run_summary.py"),
+                            str(tmp_path), *span, "--level", "6"], capture_output=True, text=True)
+        assert r.returncode == 1 and want in r.stderr, r.stderr
 
 
 def test_run_summary_window_reads_the_stages_full_windows_and_its_tests(tmp_path):
