@@ -219,11 +219,11 @@ def main(argv=None):
             print(f"  from {at:>9,}: success {sr:.2f} ({n})  collision {col:.2f}  "
                   f"time-out {to:.2f}")
     # --between and --seconds: one level's success over a span of env steps or of seconds
-    for span, opt, owner, clock, ended, num in (
+    for span, opt, owner, clock, ended, num, unit in (
             (a.between, "--between", "--between's", "env_steps", "the run ended at {:,} env steps",
-             "{:,}"),
+             "{:,}", "env steps"),
             (a.seconds, "--seconds", "--seconds'", "time_s", "the training loop ended at {:.1f} s",
-             "{:g}")):
+             "{:g}", "s of the training loop")):
         if not span:
             continue
         lo, hi = span
@@ -233,7 +233,6 @@ def main(argv=None):
             sys.exit(f"error: {a.run}: {ended.format(recs[-1][clock])}, before {owner} "
                      f"{num.format(hi)}")
         sr, n = between(recs, a.level, lo, hi, clock)
-        unit = "env steps" if clock == "env_steps" else "s of the training loop"
         print(f"level {a.level} between {num.format(lo)} and {num.format(hi)} {unit}: " + (
             f"success {sr:.3f} ({n})" if n else "no episode"))
     if a.window:
